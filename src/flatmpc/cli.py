@@ -1,0 +1,61 @@
+"""Command-line entry point ``flatmpc``: a thin dispatcher over :mod:`flatmpc.commands`.
+
+Each sub-command lives in its own module with ``add_parser(subparsers)`` and
+``run(args) -> int``. Errors flatmpc raises on purpose (:class:`FlatMPCError`) are
+printed as one line on stderr with exit status 2; no traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from .errors import FlatMPCError
+
+__all__ = ["main", "COMMANDS"]
+
+#: Sub-command name → module in :mod:`flatmpc.commands`.
+COMMANDS = {
+    "paper": "paper",
+    "trajectory": "trajectory",
+    "simulate": "simulate",
+    "trim": "trim",
+    "sweep": "sweep",
+}
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="flatmpc",
+        description="Flat B-spline trajectories and MPC path following for fixed-wing UAVs.")
+    sub = p.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for name, mod in COMMANDS.items():
+        try:
+            m = importlib.import_module(f"flatmpc.commands.{mod}")
+        except ModuleNotFoundError as e:
+            if e.name != f"flatmpc.commands.{mod}":
+                raise
+            continue  # command not built in this version
+        m.add_parser(sub)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the CLI; returns the process exit status."""
+    parser = _parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except FlatMPCError as e:
+        print(f"flatmpc {args.command}: error: {e}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"flatmpc {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,71 @@
+"""The controller interface shared by every mode (MPC tracking / path following, L1).
+
+A controller is built once (all expensive structure in the constructor), then driven by
+one verb, :meth:`Controller.step`, once per control period ``Te``. After each step,
+:attr:`Controller.info` describes what it did, for the simulator to record.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["Controller", "StepInfo", "SolverStatus"]
+
+
+class SolverStatus:
+    """Codes recorded per step in :attr:`StepInfo.status`."""
+
+    OK = 0            #: solved to tolerance
+    INACCURATE = 1    #: solved inaccurately but usable
+    FALLBACK_SHIFT = 2    #: solver failed; the shifted previous solution was applied
+    FALLBACK_REF = 3      #: solver failed and nothing to shift; the (rate-limited) reference input
+    NO_SOLVER = 4     #: controller without an optimiser (e.g. L1)
+    BAD_MEASUREMENT = 5   #: measurement rejected (non-finite / out of range); fallback applied
+
+
+@dataclass
+class StepInfo:
+    """What one controller step did.
+
+    Attributes
+    ----------
+    tau : float
+        Virtual time of the reference used at this step [s] (``t`` in tracking mode).
+    tau_c : float
+        Closest-point time (8.20) [s] (``nan`` where not computed).
+    alpha : float
+        Speed-profile factor (1 where not used).
+    cell : int
+        Index of the active linearization point / Voronoi cell (-1 where not used).
+    solve_s : float
+        Wall time of the optimisation [s].
+    status : int
+        A :class:`SolverStatus` code.
+    horizon : int
+        Prediction horizon used at this step.
+    """
+
+    tau: float = 0.0
+    tau_c: float = float("nan")
+    alpha: float = 1.0
+    cell: int = -1
+    solve_s: float = 0.0
+    status: int = SolverStatus.OK
+    horizon: int = 0
+
+
+class Controller(ABC):
+    """A feedback law ``u = step(t, y)`` for ``y = (x, y, Ψ, h, v_a, Φ)``."""
+
+    info: StepInfo
+
+    @abstractmethod
+    def reset(self, t0: float, y0: np.ndarray, u0: np.ndarray) -> None:
+        """Prepare a run starting at ``t0`` with measurement ``y0`` and applied input ``u0``."""
+
+    @abstractmethod
+    def step(self, t: float, y: np.ndarray) -> np.ndarray:
+        """Return the command ``(v_a, Φ)`` of shape (2,) for measurement ``y`` at time ``t``."""

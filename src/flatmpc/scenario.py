@@ -1,0 +1,465 @@
+"""Scenarios: TOML files (or built-in names) describing a mission, limits and settings.
+
+A scenario file has the tables ``[mission]``, ``[limits]``, ``[controller]``,
+``[planner]`` and ``[simulation]`` (all but ``[mission]`` optional) and an optional
+array ``[[events]]``. Unknown keys are errors (a misspelled key must not be silently
+ignored). Every error is a :class:`~flatmpc.errors.ScenarioError` whose message names
+the file, the key and what was expected.
+
+Built-in scenarios live in ``flatmpc/scenarios/*.toml``; :func:`builtin_names` lists
+them and :func:`load_scenario` accepts either a path or a built-in name.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass, field, fields, replace
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .errors import ScenarioError
+from .limits import Limits
+from .wind import Wind
+
+__all__ = [
+    "Mission", "ControllerSettings", "PlannerSettings", "SimulationSettings", "Event",
+    "Scenario", "load_scenario", "parse_scenario", "builtin_names",
+]
+
+
+# --------------------------------------------------------------------------- helpers
+def _num(where: str, v: Any, *, lo: float | None = None, hi: float | None = None,
+         lo_open: bool = False) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise ScenarioError(f"{where}: expected a finite number, got {v!r}")
+    v = float(v)
+    if lo is not None and (v < lo or (lo_open and v == lo)):
+        raise ScenarioError(f"{where}: expected a value {'>' if lo_open else '>='} {lo}, got {v}")
+    if hi is not None and v > hi:
+        raise ScenarioError(f"{where}: expected a value <= {hi}, got {v}")
+    return v
+
+
+def _int(where: str, v: Any, *, lo: int | None = None) -> int:
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise ScenarioError(f"{where}: expected an integer, got {v!r}")
+    if lo is not None and v < lo:
+        raise ScenarioError(f"{where}: expected an integer >= {lo}, got {v}")
+    return int(v)
+
+
+def _vec(where: str, v: Any, n: int | tuple[int, ...]) -> np.ndarray:
+    ns = (n,) if isinstance(n, int) else n
+    if not isinstance(v, (list, tuple, np.ndarray)) or len(v) not in ns:
+        exp = " or ".join(str(k) for k in ns)
+        raise ScenarioError(f"{where}: expected a list of {exp} numbers, got {v!r}")
+    return np.array([_num(f"{where}[{i}]", x) for i, x in enumerate(v)])
+
+
+def _points(where: str, v: Any) -> np.ndarray:
+    """List of 2-D or 3-D points → ``(n, 3)``; a missing altitude is NaN (filled later)."""
+    if not isinstance(v, (list, tuple, np.ndarray)):
+        raise ScenarioError(f"{where}: expected a list of [north, east] or [north, east, altitude] "
+                            f"points, got {v!r}")
+    out = np.full((len(v), 3), np.nan)
+    for i, p in enumerate(v):
+        q = _vec(f"{where}[{i}]", p, (2, 3))
+        out[i, : q.size] = q
+    return out
+
+
+def _check_keys(where: str, table: Any, allowed: set[str]) -> Mapping[str, Any]:
+    if not isinstance(table, Mapping):
+        raise ScenarioError(f"[{where}]: expected a table, got {table!r}")
+    for k in table:
+        if k not in allowed:
+            raise ScenarioError(f"[{where}]: unknown key {k!r}; expected one of {sorted(allowed)}")
+    return table
+
+
+# --------------------------------------------------------------------------- settings
+@dataclass(frozen=True)
+class Mission:
+    """Where the vehicle starts and the waypoints it must pass, in order.
+
+    Attributes
+    ----------
+    start : ndarray (3,)
+        Start ``(north, east, altitude)`` [m].
+    waypoints : ndarray (n_wp, 3)
+        Waypoints; a 2-D waypoint takes the start's altitude.
+    start_heading : float or None
+        Heading at the start [rad]; ``None`` lets the planner choose (toward waypoint 1).
+    start_airspeed : float or None
+        Airspeed at the start [m/s]; ``None`` lets the planner choose.
+    """
+
+    start: np.ndarray
+    waypoints: np.ndarray
+    start_heading: float | None = None
+    start_airspeed: float | None = None
+
+    def __post_init__(self) -> None:
+        start = np.asarray(self.start, float)
+        if start.shape not in ((2,), (3,)) or not np.all(np.isfinite(start)):
+            raise ScenarioError(f"mission.start: expected finite [north, east(, altitude)], got {self.start!r}")
+        if start.shape == (2,):
+            start = np.append(start, 0.0)
+        wps = np.asarray(self.waypoints, float)
+        if wps.ndim != 2 or wps.shape[1] not in (2, 3):
+            raise ScenarioError(f"mission.waypoints: expected a list of [north, east(, altitude)] points, "
+                                f"got shape {wps.shape}")
+        if wps.shape[0] < 1:
+            raise ScenarioError("mission.waypoints: expected at least one waypoint, got an empty list")
+        if wps.shape[1] == 2:
+            wps = np.column_stack([wps, np.full(len(wps), np.nan)])
+        wps = wps.copy()
+        wps[np.isnan(wps[:, 2]), 2] = start[2]
+        bad = np.argwhere(~np.isfinite(wps))
+        if bad.size:
+            i, j = bad[0]
+            raise ScenarioError(f"mission.waypoints[{i}][{j}]: expected a finite number, got {wps[i, j]}")
+        if self.start_heading is not None:
+            _num("mission.start_heading", self.start_heading)
+        if self.start_airspeed is not None:
+            _num("mission.start_airspeed", self.start_airspeed, lo=0.0, lo_open=True)
+        object.__setattr__(self, "start", start)
+        object.__setattr__(self, "waypoints", wps)
+
+
+@dataclass(frozen=True)
+class ControllerSettings:
+    """MPC settings (the ``[controller]`` table).
+
+    Attributes
+    ----------
+    Te : float
+        Control period [s], > 0.
+    horizon : int
+        Prediction horizon ``N_p`` (steps), >= 1.
+    Q : tuple of 3 floats
+        Diagonal state weights on ``(x, y, Ψ)``.
+    R : tuple of 2 floats
+        Diagonal input weights on ``(v_a, Φ)``.
+    prediction_dt : float or None
+        Step of the prediction model [s]; ``None`` means ``Te`` (the chapter's choice).
+    terminal : str
+        ``"riccati"`` (terminal cost from the discrete Riccati equation of the local
+        linearization) or ``"none"`` (the chapter's literal problem).
+    wind_model : bool
+        Include the (estimated) wind terms of (8.35) in the prediction model.
+    n_lin : int
+        Number of linearization points ``N_l`` along the reference.
+    model : str
+        ``"single"`` (the chapter: one Voronoi cell over the horizon) or
+        ``"time-varying"`` (each stage uses its own reference point's cell).
+    discretization : str
+        ``"euler"`` (8.7) or ``"rk4"``.
+    alpha_bounds : tuple of 2 floats
+        Bounds of the speed-profile factor α (path-following modes with α).
+    alpha_weight : float
+        Weight of ``(α − 1)²`` in the cost.
+    adaptive_horizon : bool
+        Adapt ``N_p`` per Remark 8.8 in the α modes.
+    retime_threshold : float
+        Path mode: re-time only when the distance to the reference exceeds this [m]
+        (0 re-times every step).
+    """
+
+    Te: float = 0.01
+    horizon: int = 7
+    Q: tuple[float, ...] = (100.0, 100.0, 0.1)
+    R: tuple[float, ...] = (1.0e6, 1.0e5)
+    prediction_dt: float | None = None
+    terminal: str = "riccati"
+    wind_model: bool = True
+    n_lin: int = 200
+    model: str = "single"
+    discretization: str = "euler"
+    alpha_bounds: tuple[float, float] = (0.5, 1.5)
+    alpha_weight: float = 1.0
+    adaptive_horizon: bool = False
+    retime_threshold: float = 0.0
+
+    def __post_init__(self) -> None:
+        _num("controller.Te", self.Te, lo=0.0, lo_open=True)
+        _int("controller.horizon", self.horizon, lo=1)
+        q = _vec("controller.Q", self.Q, 3)
+        r = _vec("controller.R", self.R, 2)
+        if np.any(q < 0):
+            raise ScenarioError(f"controller.Q: expected weights >= 0, got {list(q)}")
+        if np.any(r <= 0):
+            raise ScenarioError(f"controller.R: expected weights > 0 (R must be positive definite), got {list(r)}")
+        object.__setattr__(self, "Q", tuple(float(v) for v in q))
+        object.__setattr__(self, "R", tuple(float(v) for v in r))
+        if self.prediction_dt is not None:
+            _num("controller.prediction_dt", self.prediction_dt, lo=0.0, lo_open=True)
+        if self.terminal not in ("riccati", "none"):
+            raise ScenarioError(f"controller.terminal: expected 'riccati' or 'none', got {self.terminal!r}")
+        if not isinstance(self.wind_model, bool):
+            raise ScenarioError(f"controller.wind_model: expected true or false, got {self.wind_model!r}")
+        _int("controller.n_lin", self.n_lin, lo=1)
+        if self.model not in ("single", "time-varying"):
+            raise ScenarioError(f"controller.model: expected 'single' or 'time-varying', got {self.model!r}")
+        if self.discretization not in ("euler", "rk4"):
+            raise ScenarioError(f"controller.discretization: expected 'euler' or 'rk4', got {self.discretization!r}")
+        ab = _vec("controller.alpha_bounds", self.alpha_bounds, 2)
+        if not 0 < ab[0] <= ab[1]:
+            raise ScenarioError(f"controller.alpha_bounds: expected [lo, hi] with 0 < lo <= hi, got {list(ab)}")
+        object.__setattr__(self, "alpha_bounds", (float(ab[0]), float(ab[1])))
+        _num("controller.alpha_weight", self.alpha_weight, lo=0.0)
+        if not isinstance(self.adaptive_horizon, bool):
+            raise ScenarioError(f"controller.adaptive_horizon: expected true or false, got {self.adaptive_horizon!r}")
+        _num("controller.retime_threshold", self.retime_threshold, lo=0.0)
+
+    @property
+    def dt_pred(self) -> float:
+        """Prediction step actually used [s]."""
+        return self.Te if self.prediction_dt is None else float(self.prediction_dt)
+
+
+@dataclass(frozen=True)
+class PlannerSettings:
+    """Trajectory-generation settings (the ``[planner]`` table).
+
+    Attributes
+    ----------
+    degree : int
+        B-spline degree, >= 4 (default 5).
+    cruise_speed : float or None
+        Nominal speed used for the first time allocation [m/s]; ``None`` = mid-range.
+    objective : str
+        ``"duration"`` (shortest feasible time allocation) or ``"smoothness"`` (keep the
+        cruise speed, minimise jerk only).
+    margin : float
+        Fraction of every limit kept in reserve while optimising (verification uses the
+        full limits), in ``[0, 0.5)``.
+    """
+
+    degree: int = 5
+    cruise_speed: float | None = None
+    objective: str = "duration"
+    margin: float = 0.03
+
+    def __post_init__(self) -> None:
+        _int("planner.degree", self.degree, lo=4)
+        if self.degree > 9:
+            raise ScenarioError(f"planner.degree: expected an integer in [4, 9], got {self.degree}")
+        if self.cruise_speed is not None:
+            _num("planner.cruise_speed", self.cruise_speed, lo=0.0, lo_open=True)
+        if self.objective not in ("duration", "smoothness"):
+            raise ScenarioError(f"planner.objective: expected 'duration' or 'smoothness', got {self.objective!r}")
+        _num("planner.margin", self.margin, lo=0.0, hi=0.49)
+
+
+@dataclass(frozen=True)
+class SimulationSettings:
+    """Closed-loop simulation settings (the ``[simulation]`` table).
+
+    Attributes
+    ----------
+    wind : Wind
+        Steady wind (TOML: ``wind = [dx, dy]`` or ``wind_speed`` + ``wind_from_deg``).
+    plant : str
+        ``"3dof"`` or ``"6dof"``.
+    gusts : str
+        Dryden preset ``"none"``, ``"light"`` or ``"moderate"`` (6-DOF plant).
+    seed : int
+        Seed of every random generator of the run.
+    margin_s : float
+        Time simulated past the end of the reference [s].
+    path_start : ndarray (3,) or None
+        Start of the vehicle in the path-following runs (the chapter's (−30, −800, 150)).
+    path_start_heading : float or None
+        Heading at ``path_start`` [rad]; ``None`` points it at the reference's start.
+    """
+
+    wind: Wind = Wind()
+    plant: str = "3dof"
+    gusts: str = "none"
+    seed: int = 0
+    margin_s: float = 30.0
+    path_start: np.ndarray | None = None
+    path_start_heading: float | None = None
+
+    def __post_init__(self) -> None:
+        if self.plant not in ("3dof", "6dof"):
+            raise ScenarioError(f"simulation.plant: expected '3dof' or '6dof', got {self.plant!r}")
+        if self.gusts not in ("none", "light", "moderate"):
+            raise ScenarioError(f"simulation.gusts: expected 'none', 'light' or 'moderate', got {self.gusts!r}")
+        _int("simulation.seed", self.seed, lo=0)
+        _num("simulation.margin_s", self.margin_s, lo=0.0)
+        if self.path_start is not None:
+            object.__setattr__(self, "path_start", _vec("simulation.path_start", list(self.path_start), 3))
+        if self.path_start_heading is not None:
+            _num("simulation.path_start_heading", self.path_start_heading)
+
+
+@dataclass(frozen=True)
+class Event:
+    """A timed change of mission (``[[events]]``): at ``at`` seconds the remaining
+    waypoints are replaced by ``waypoints``.
+
+    Attributes
+    ----------
+    at : float
+        Time of the event [s], >= 0.
+    waypoints : ndarray (n, 3)
+        New waypoints (they replace what remains of the mission).
+    """
+
+    at: float
+    waypoints: np.ndarray
+
+    def __post_init__(self) -> None:
+        _num("events.at", self.at, lo=0.0)
+        w = np.asarray(self.waypoints, float)
+        if w.ndim != 2 or w.shape[0] < 1 or w.shape[1] != 3 or not np.all(np.isfinite(w)):
+            raise ScenarioError(f"events.waypoints: expected a non-empty list of finite "
+                                f"[north, east, altitude] points, got {self.waypoints!r}")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A complete scenario: mission, limits and settings."""
+
+    name: str
+    mission: Mission
+    limits: Limits = field(default_factory=Limits)
+    controller: ControllerSettings = field(default_factory=ControllerSettings)
+    planner: PlannerSettings = field(default_factory=PlannerSettings)
+    simulation: SimulationSettings = field(default_factory=SimulationSettings)
+    events: tuple[Event, ...] = ()
+    source: str = "<api>"
+
+    def with_(self, **changes: Any) -> "Scenario":
+        """A copy with some fields replaced (``dataclasses.replace``)."""
+        return replace(self, **changes)
+
+
+# --------------------------------------------------------------------------- parsing
+_MISSION_KEYS = {"start", "start_heading", "start_airspeed", "waypoints"}
+_LIMIT_KEYS = {"airspeed", "bank", "airspeed_rate", "bank_rate"}
+_SIM_KEYS = {"wind", "wind_speed", "wind_from_deg", "plant", "gusts", "seed", "margin_s",
+             "path_start", "path_start_heading"}
+_TOP_KEYS = {"name", "mission", "limits", "controller", "planner", "simulation", "events"}
+
+
+def _dataclass_from(cls: type, where: str, table: Mapping[str, Any]) -> Any:
+    names = {f.name for f in fields(cls)}
+    _check_keys(where, table, names)
+    kwargs = {k: (tuple(v) if isinstance(v, list) else v) for k, v in table.items()}
+    return cls(**kwargs)
+
+
+def parse_scenario(data: Mapping[str, Any], name: str = "scenario", source: str = "<api>") -> Scenario:
+    """Build a :class:`Scenario` from a parsed TOML mapping (errors name ``source``)."""
+    try:
+        _check_keys("top level", data, _TOP_KEYS)
+        if "mission" not in data:
+            raise ScenarioError("[mission]: missing table (needs 'start' and 'waypoints')")
+        m = _check_keys("mission", data["mission"], _MISSION_KEYS)
+        for k in ("start", "waypoints"):
+            if k not in m:
+                raise ScenarioError(f"mission.{k}: missing key")
+        start = _vec("mission.start", m["start"], (2, 3))
+        wps = _points("mission.waypoints", m["waypoints"])
+        mission = Mission(start, wps, m.get("start_heading"), m.get("start_airspeed"))
+
+        lt = _check_keys("limits", data.get("limits", {}), _LIMIT_KEYS)
+        lk: dict[str, float] = {}
+        if "airspeed" in lt:
+            a = _vec("limits.airspeed", lt["airspeed"], 2)
+            lk["airspeed_min"], lk["airspeed_max"] = float(a[0]), float(a[1])
+        for k in ("bank", "airspeed_rate", "bank_rate"):
+            if k in lt:
+                lk[k] = _num(f"limits.{k}", lt[k])
+        limits = Limits(**lk)
+
+        controller = _dataclass_from(ControllerSettings, "controller", data.get("controller", {}))
+        planner = _dataclass_from(PlannerSettings, "planner", data.get("planner", {}))
+
+        st = dict(_check_keys("simulation", data.get("simulation", {}), _SIM_KEYS))
+        wind = Wind()
+        if "wind" in st and ("wind_speed" in st or "wind_from_deg" in st):
+            raise ScenarioError("simulation.wind: give either 'wind' = [dx, dy] or 'wind_speed' and "
+                                "'wind_from_deg', not both")
+        if "wind" in st:
+            w = _vec("simulation.wind", st.pop("wind"), 2)
+            wind = Wind(float(w[0]), float(w[1]))
+        elif "wind_speed" in st or "wind_from_deg" in st:
+            sp = _num("simulation.wind_speed", st.pop("wind_speed", 0.0), lo=0.0)
+            fr = _num("simulation.wind_from_deg", st.pop("wind_from_deg", 0.0))
+            wind = Wind.from_meteo(sp, math.radians(fr))
+        if "path_start" in st:
+            st["path_start"] = _vec("simulation.path_start", st["path_start"], 3)
+        sim = SimulationSettings(wind=wind, **st)
+        if wind.speed >= limits.airspeed_min:
+            raise ScenarioError(
+                f"simulation.wind: speed {wind.speed:.2f} m/s must be below the minimum airspeed "
+                f"{limits.airspeed_min} m/s, or the vehicle cannot make headway")
+
+        evs = data.get("events", [])
+        if not isinstance(evs, list):
+            raise ScenarioError(f"[[events]]: expected an array of tables, got {evs!r}")
+        events = []
+        for i, ev in enumerate(evs):
+            e = _check_keys(f"events[{i}]", ev, {"at", "waypoints"})
+            if "at" not in e or "waypoints" not in e:
+                raise ScenarioError(f"events[{i}]: expected keys 'at' and 'waypoints'")
+            w = _points(f"events[{i}].waypoints", e["waypoints"])
+            w[np.isnan(w[:, 2]), 2] = mission.start[2]
+            events.append(Event(_num(f"events[{i}].at", e["at"], lo=0.0), w))
+        nm = data.get("name", name)
+        if not isinstance(nm, str):
+            raise ScenarioError(f"name: expected a string, got {nm!r}")
+        return Scenario(nm, mission, limits, controller, planner, sim,
+                        tuple(sorted(events, key=lambda e: e.at)), source)
+    except ScenarioError as e:
+        raise ScenarioError(f"{source}: {e}") from None
+    except TypeError as e:  # wrong value types reaching a dataclass
+        raise ScenarioError(f"{source}: {e}") from None
+
+
+def builtin_names() -> list[str]:
+    """Names of the built-in scenarios (``paper``, ``paper-literal``, ...)."""
+    root = resources.files("flatmpc") / "scenarios"
+    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
+
+
+def load_scenario(spec: str | Path) -> Scenario:
+    """Load a scenario from a TOML path or a built-in name.
+
+    Raises
+    ------
+    ScenarioError
+        If the file cannot be read or parsed, or a key is missing, misspelled or invalid.
+    """
+    spec_s = str(spec)
+    path = Path(spec_s)
+    if not spec_s.endswith(".toml") and not path.exists():
+        if spec_s in builtin_names():
+            text = (resources.files("flatmpc") / "scenarios" / f"{spec_s}.toml").read_text()
+            src = f"built-in scenario '{spec_s}'"
+            return parse_scenario(_loads(text, src), spec_s, src)
+        raise ScenarioError(f"scenario {spec_s!r}: no such file, and not a built-in scenario "
+                            f"(built-ins: {', '.join(builtin_names())})")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as e:
+        raise ScenarioError(f"{spec_s}: cannot read the scenario file ({e.strerror})") from None
+    except UnicodeDecodeError:
+        raise ScenarioError(f"{spec_s}: not a UTF-8 text file") from None
+    return parse_scenario(_loads(text, spec_s), path.stem, spec_s)
+
+
+def _loads(text: str, src: str) -> dict[str, Any]:
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError(f"{src}: not valid TOML ({e})") from None

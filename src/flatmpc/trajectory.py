@@ -1,0 +1,200 @@
+"""A flat reference trajectory: a B-spline flat output and the maps to state and input.
+
+:class:`Trajectory` is a value object built from a clamped ``scipy.interpolate.BSpline``
+``z(t)`` (vector-valued, coefficients of shape ``(n_c, n_z)``) and a :class:`FlatSystem`.
+Everything else (``x_ref(t)``, ``u_ref(t)``, input rates, arc length and its inverse)
+is derived and vectorised over time. :meth:`Trajectory.to_dict` /
+:meth:`Trajectory.from_dict` give the exact spline (knots and coefficients); writing it
+to disk is the job of :mod:`flatmpc.io`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from scipy.interpolate import BSpline, CubicHermiteSpline
+
+from .errors import TrajectoryFileError
+from .flat import FlatSystem
+from .models.uav3dof import UAV3DOF
+
+__all__ = ["Trajectory", "FORMAT_VERSION"]
+
+#: Version tag of the serialised trajectory format.
+FORMAT_VERSION = 1
+
+# samples per knot span for the arc-length / heading tables
+_TABLE_PER_SPAN = 16
+_TABLE_DT = 0.1  # s, finest spacing needed for 1e-7 relative accuracy of t(s)
+
+
+class Trajectory:
+    """Flat-output B-spline reference ``z(t)``, ``t ∈ [t0, tf]``, and what follows from it.
+
+    Parameters
+    ----------
+    spline : scipy.interpolate.BSpline
+        Clamped spline with coefficients of shape ``(n_c, n_z)``.
+    system : FlatSystem, optional
+        The flat system (default: :class:`~flatmpc.models.uav3dof.UAV3DOF`).
+    altitude : float
+        Constant altitude carried along [m].
+    waypoint_times : array_like, optional
+        Times at which the trajectory passes its waypoints (the start included).
+    waypoints : array_like, optional
+        The waypoints ``(n_wp, n_z)`` (the start included), for reports and plots.
+    """
+
+    def __init__(self, spline: BSpline, system: FlatSystem | None = None, altitude: float = 0.0,
+                 waypoint_times: np.ndarray | None = None,
+                 waypoints: np.ndarray | None = None) -> None:
+        self.system: FlatSystem = system if system is not None else UAV3DOF()
+        if spline.c.ndim != 2 or spline.c.shape[1] != self.system.n_z:
+            raise ValueError(
+                f"spline coefficients: expected shape (n_c, {self.system.n_z}), got {spline.c.shape}")
+        if spline.k < self.system.q + 2:
+            raise ValueError(f"spline degree: expected >= {self.system.q + 2} for continuous input "
+                             f"rates, got {spline.k}")
+        self.spline = spline
+        self.altitude = float(altitude)
+        self.t0 = float(spline.t[spline.k])
+        self.tf = float(spline.t[-spline.k - 1])
+        self._derivs = [spline] + [spline.derivative(i) for i in range(1, spline.k + 1)]
+        self.waypoint_times = (np.asarray(waypoint_times, float) if waypoint_times is not None
+                               else np.array([self.t0, self.tf]))
+        self.waypoints = (np.asarray(waypoints, float) if waypoints is not None
+                          else self.flat(self.waypoint_times))
+        self._build_tables()
+
+    # --- tables -----------------------------------------------------------------------
+    def _build_tables(self) -> None:
+        knots = np.unique(self.spline.t[self.spline.k:-self.spline.k])
+        tt = np.unique(np.concatenate([
+            np.linspace(a, b, max(_TABLE_PER_SPAN, int(np.ceil((b - a) / _TABLE_DT))) + 1)
+            for a, b in zip(knots[:-1], knots[1:])]))
+        speed = self.speed(tt)
+        # arc length by 5-point Gauss-Legendre on every table interval
+        gx, gw = np.polynomial.legendre.leggauss(5)
+        a, b = tt[:-1], tt[1:]
+        mid, half = 0.5 * (a + b), 0.5 * (b - a)
+        pts = mid[:, None] + half[:, None] * gx[None, :]
+        seg = half * (self.speed(pts.ravel()).reshape(pts.shape) @ gw)
+        s = np.concatenate([[0.0], np.cumsum(seg)])
+        self._t_table = tt
+        self._s_table = s
+        self._s_of_t = CubicHermiteSpline(tt, s, speed)
+        self._t_of_s = CubicHermiteSpline(s, tt, 1.0 / np.maximum(speed, 1e-9))
+        zd = self._derivs[1](tt)
+        self._psi_table = np.unwrap(np.arctan2(zd[:, 1], zd[:, 0]))
+
+    # --- basic properties -----------------------------------------------------------
+    @property
+    def duration(self) -> float:
+        """``tf − t0`` [s]."""
+        return self.tf - self.t0
+
+    @property
+    def length(self) -> float:
+        """Horizontal arc length of the flat output [m]."""
+        return float(self._s_table[-1])
+
+    @property
+    def degree(self) -> int:
+        """Degree of the B-spline."""
+        return int(self.spline.k)
+
+    def _clip(self, t: np.ndarray | float) -> np.ndarray:
+        return np.clip(np.atleast_1d(np.asarray(t, float)), self.t0, self.tf)
+
+    # --- flat output ------------------------------------------------------------------
+    def flat(self, t: np.ndarray | float, nu: int = 0) -> np.ndarray:
+        """``z^(nu)(t)`` of shape ``(n_t, n_z)``; times are clipped to ``[t0, tf]``."""
+        if nu > self.spline.k:
+            return np.zeros((np.size(t), self.system.n_z))
+        return self._derivs[nu](self._clip(t))
+
+    def flags(self, t: np.ndarray | float, order: int | None = None) -> np.ndarray:
+        """Flat flags ``(order + 1, n_t, n_z)``: z and its derivatives up to ``order`` (default q+1)."""
+        order = self.system.q + 1 if order is None else order
+        tc = self._clip(t)
+        return np.stack([self._derivs[i](tc) if i <= self.spline.k
+                         else np.zeros((tc.size, self.system.n_z)) for i in range(order + 1)])
+
+    def speed(self, t: np.ndarray | float) -> np.ndarray:
+        """Ground speed ``|ż(t)|`` of the flat output, shape ``(n_t,)``."""
+        zd = self._derivs[1](self._clip(t))
+        return np.hypot(zd[:, 0], zd[:, 1])
+
+    # --- state and input -----------------------------------------------------------------
+    def state(self, t: np.ndarray | float) -> np.ndarray:
+        """``x_ref(t)`` of shape ``(n_t, n_x)``; the heading is continuous in t for any query order."""
+        tc = self._clip(t)
+        x = self.system.state(self.flags(tc, self.system.q))
+        for i in self.system.angle_states:
+            # pin the branch of each angle to the unwrapped table, so that queries at
+            # arbitrary (unsorted, sparse) times agree with a continuous heading
+            ref = np.interp(tc, self._t_table, self._psi_table)
+            x[:, i] = x[:, i] + 2 * np.pi * np.round((ref - x[:, i]) / (2 * np.pi))
+        return x
+
+    def input(self, t: np.ndarray | float) -> np.ndarray:
+        """``u_ref(t)`` of shape ``(n_t, n_u)``."""
+        return self.system.input(self.flags(self._clip(t), self.system.q))
+
+    def input_rate(self, t: np.ndarray | float) -> np.ndarray:
+        """``du_ref/dt`` of shape ``(n_t, n_u)``."""
+        return self.system.input_rate(self.flags(self._clip(t), self.system.q + 1))
+
+    def state_input(self, t: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
+        """``(x_ref(t), u_ref(t))`` in one call."""
+        return self.state(t), self.input(t)
+
+    # --- arc length ----------------------------------------------------------------------
+    def arc_length(self, t: np.ndarray | float) -> np.ndarray:
+        """Arc length ``s(t)`` from ``t0`` [m], shape ``(n_t,)``."""
+        return self._s_of_t(self._clip(t))
+
+    def time_at_arc(self, s: np.ndarray | float) -> np.ndarray:
+        """Inverse of :meth:`arc_length`: ``t(s)``, with ``s`` clipped to ``[0, length]``."""
+        sc = np.clip(np.atleast_1d(np.asarray(s, float)), 0.0, self.length)
+        return self._t_of_s(sc)
+
+    # --- (de)serialisation ---------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """Exact description (knots, coefficients, degree, metadata) as plain arrays."""
+        return {
+            "format": "flatmpc-trajectory",
+            "version": FORMAT_VERSION,
+            "system": type(self.system).__name__,
+            "knots": np.asarray(self.spline.t),
+            "coefficients": np.asarray(self.spline.c),
+            "degree": int(self.spline.k),
+            "altitude": self.altitude,
+            "waypoint_times": self.waypoint_times,
+            "waypoints": self.waypoints,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], system: FlatSystem | None = None) -> "Trajectory":
+        """Rebuild from :meth:`to_dict` output; raises :class:`TrajectoryFileError` on foreign data."""
+        try:
+            if str(np.asarray(data["format"])) != "flatmpc-trajectory":
+                raise TrajectoryFileError(
+                    f"format: expected 'flatmpc-trajectory', got {np.asarray(data['format'])!r}")
+            version = int(np.asarray(data["version"]))
+            if version != FORMAT_VERSION:
+                raise TrajectoryFileError(
+                    f"version: expected {FORMAT_VERSION}, got {version}")
+            t = np.asarray(data["knots"], float)
+            c = np.asarray(data["coefficients"], float)
+            k = int(np.asarray(data["degree"]))
+            spline = BSpline(t, c, k, extrapolate=False)
+            return cls(spline, system, float(np.asarray(data["altitude"])),
+                       np.asarray(data["waypoint_times"], float), np.asarray(data["waypoints"], float))
+        except KeyError as e:
+            raise TrajectoryFileError(f"trajectory data: missing field {e.args[0]!r}") from None
+        except (TypeError, ValueError) as e:
+            if isinstance(e, TrajectoryFileError):
+                raise
+            raise TrajectoryFileError(f"trajectory data: malformed ({e})") from None
