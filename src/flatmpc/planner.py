@@ -1,0 +1,494 @@
+"""Flat trajectory generation through waypoints under input and rate limits.
+
+The flat output ``z(t) = (x(t), y(t))`` is a clamped B-spline (8.4) of degree ``k >= 4``
+(5 by default) with a breakpoint at every waypoint time and ``interior`` extra simple
+knots per segment, so it is ``C^(k-1)``: heading, airspeed and bank are continuous, and
+so are their rates.
+
+Method (sequential convex programming with a quadratic-penalty continuation)
+----------------------------------------------------------------------------
+For a fixed time allocation (segment durations) the control points minimise the
+integrated squared jerk ``∫ ||z⃛||² dt`` (plus a small weight on the tangential
+acceleration, which keeps the airspeed steady) subject to
+
+* interpolation ``z(t_i) = w_i`` at every waypoint time (exact, equality constraints),
+* a start in steady flight: ``ż(t0) = v0 (cos Ψ0, sin Ψ0)``, ``z̈(t0) = z⃛(t0) = 0``, and a
+  straight, steady end ``z̈(tf) = z⃛(tf) = 0``,
+* the limits, written along the unit tangent ``e`` and right normal ``n`` of the
+  previous iterate (with ``ψ̇`` and ``Φ`` of the previous iterate), which makes each of
+  them linear in the control points:
+
+  - airspeed ``v_a = e·ż`` in ``[v_min, v_max]``,
+  - airspeed rate ``v̇_a = e·z̈``, ``|v̇_a| <= a_max``,
+  - bank ``tan Φ = n·z̈ / g``, ``|Φ| <= Φ_max``,
+  - bank rate ``Φ̇ = cos²Φ (n·z⃛ − ψ̇ e·z̈) / g``, ``|Φ̇| <= Φ̇_max``,
+
+  on a collocation grid (6 points per knot span). Each iteration is one dense KKT
+  solve: rows that violate their interval are pulled to it by a quadratic penalty whose
+  weight grows fourfold while the row stays violated (a penalty continuation); the
+  iteration stops when no row is violated, or gives up when the violation grows.
+
+These linearisations are exact at convergence (``e``, ``n`` are then the spline's own).
+The time allocation is an outer loop: segment durations are the segments' arc lengths
+divided by a cruise speed; for ``objective="duration"`` the cruise speed is the largest
+one (bisection) for which the solution verifies, for ``"smoothness"`` it is the given
+(or mid-range) cruise speed.
+
+Every result is **verified** on a grid 10× finer than the collocation grid with the full
+limits; if no allocation verifies, :class:`InfeasibleTrajectoryError` names the limit,
+the nearest waypoint and the excess.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.interpolate import BSpline
+
+from .errors import InfeasibleTrajectoryError, ScenarioError
+from .limits import Limits
+from .models.uav3dof import G, UAV3DOF
+from .scenario import Mission, PlannerSettings, Scenario
+from .spline import basis_matrix, clamped_knots, derivative_gram
+from .trajectory import Trajectory
+
+__all__ = ["plan", "plan_trajectory", "plan_scenario", "verify", "Plan", "VerificationReport",
+           "CONSTRAINTS"]
+
+#: Names of the verified limits, in report order.
+CONSTRAINTS = ("airspeed_min", "airspeed_max", "bank", "airspeed_rate", "bank_rate")
+
+_COLLOCATION_PER_SPAN = 6     # constraint points per knot span
+_VERIFY_FACTOR = 10           # verification grid is this much finer
+_INTERIOR_KNOTS = 3           # extra knots per waypoint segment
+_PENALTY0 = 10.0              # first weight of a violated limit row (cost normalised to ~1)
+_ACCEL_WEIGHT = 1.0           # weight of the tangential acceleration (keeps v_a steady)
+_SCP_ITERS = 25
+_VERIFY_TOL = 1e-9            # relative tolerance of the verification
+_MIN_SEGMENT_M = 1.0          # consecutive waypoints closer than this are duplicates
+
+
+@dataclass(frozen=True)
+class VerificationReport:
+    """Worst values of the limited quantities on the verification grid.
+
+    Attributes
+    ----------
+    airspeed_min, airspeed_max : float
+        Extreme airspeeds [m/s].
+    bank_max_abs : float
+        Largest ``|Φ|`` [rad].
+    airspeed_rate_max_abs : float
+        Largest ``|dv_a/dt|`` [m/s²].
+    bank_rate_max_abs : float
+        Largest ``|dΦ/dt|`` [rad/s].
+    waypoint_error_max_m : float
+        Largest distance between a waypoint and the trajectory at its time [m].
+    excess : dict
+        Per limit in :data:`CONSTRAINTS`, the largest exceedance (0 if met), in the
+        limit's unit.
+    worst_time : dict
+        Per limit, the time of its largest exceedance (or of its worst value).
+    grid_points : int
+        Number of verification points.
+    """
+
+    airspeed_min: float
+    airspeed_max: float
+    bank_max_abs: float
+    airspeed_rate_max_abs: float
+    bank_rate_max_abs: float
+    waypoint_error_max_m: float
+    excess: dict[str, float]
+    worst_time: dict[str, float]
+    grid_points: int
+
+    @property
+    def max_violation(self) -> float:
+        """Largest exceedance of any limit (0 if every limit is met)."""
+        return max(self.excess.values())
+
+    @property
+    def ok(self) -> bool:
+        """True if every limit is met on the verification grid."""
+        return self.max_violation == 0.0
+
+
+@dataclass(frozen=True)
+class Plan:
+    """A planned, verified trajectory with how it was obtained.
+
+    Attributes
+    ----------
+    trajectory : Trajectory
+        The reference.
+    report : VerificationReport
+        Its verification on the fine grid.
+    solve_s : float
+        Wall time of planning and verification [s].
+    cruise_speed : float
+        Cruise speed of the time allocation [m/s].
+    qp_solves : int
+        Number of QPs solved.
+    """
+
+    trajectory: Trajectory
+    report: VerificationReport
+    solve_s: float
+    cruise_speed: float
+    qp_solves: int
+    info: dict = field(default_factory=dict)
+
+
+# ----------------------------------------------------------------------------- checks
+def _validate(points: np.ndarray) -> None:
+    if points.shape[0] < 2:
+        raise ScenarioError("mission.waypoints: expected at least one waypoint besides the start")
+    if not np.all(np.isfinite(points)):
+        i = int(np.argwhere(~np.isfinite(points))[0, 0])
+        raise ScenarioError(f"mission.waypoints[{i - 1}]: expected finite coordinates, got "
+                            f"{points[i].tolist()}")
+    seg = np.hypot(*np.diff(points, axis=0).T)
+    for i, L in enumerate(seg):
+        if L < _MIN_SEGMENT_M:
+            what = "mission.start" if i == 0 else f"mission.waypoints[{i - 1}]"
+            raise ScenarioError(
+                f"mission.waypoints[{i}]: duplicate of {what} (only {L:.3g} m apart; "
+                f"expected consecutive points at least {_MIN_SEGMENT_M} m apart)")
+
+
+# ------------------------------------------------------------------------ verification
+def verify(traj: Trajectory, limits: Limits, points_per_span: int | None = None) -> VerificationReport:
+    """Check every limit of ``limits`` on a fine grid of ``traj``.
+
+    The grid has ``points_per_span`` points per knot span (default: 10× the planner's
+    collocation density) plus every waypoint time.
+    """
+    k = traj.degree
+    n = points_per_span or _COLLOCATION_PER_SPAN * _VERIFY_FACTOR
+    spans = np.unique(traj.spline.t[k:-k])
+    tt = np.unique(np.concatenate([np.linspace(a, b, n + 1) for a, b in zip(spans[:-1], spans[1:])]
+                                  + [traj.waypoint_times]))
+    u = traj.input(tt)
+    du = traj.input_rate(tt)
+    va, phi = u[:, 0], u[:, 1]
+    vals = {
+        "airspeed_min": limits.airspeed_min - va,
+        "airspeed_max": va - limits.airspeed_max,
+        "bank": np.abs(phi) - limits.bank,
+        "airspeed_rate": np.abs(du[:, 0]) - limits.airspeed_rate,
+        "bank_rate": np.abs(du[:, 1]) - limits.bank_rate,
+    }
+    scale = {"airspeed_min": limits.airspeed_min, "airspeed_max": limits.airspeed_max,
+             "bank": limits.bank, "airspeed_rate": limits.airspeed_rate, "bank_rate": limits.bank_rate}
+    excess, worst_t = {}, {}
+    for name, v in vals.items():
+        i = int(np.argmax(v))
+        e = float(v[i])
+        excess[name] = e if e > _VERIFY_TOL * scale[name] else 0.0
+        worst_t[name] = float(tt[i])
+    wp_err = float(np.max(np.hypot(*(traj.flat(traj.waypoint_times) - traj.waypoints[:, :2]).T)))
+    return VerificationReport(
+        airspeed_min=float(va.min()), airspeed_max=float(va.max()),
+        bank_max_abs=float(np.abs(phi).max()), airspeed_rate_max_abs=float(np.abs(du[:, 0]).max()),
+        bank_rate_max_abs=float(np.abs(du[:, 1]).max()), waypoint_error_max_m=wp_err,
+        excess=excess, worst_time=worst_t, grid_points=int(tt.size))
+
+
+# ------------------------------------------------------------------------------ the QP
+class _SplineQP:
+    """The control-point QP for one time allocation (built once, iterated by SCP)."""
+
+    def __init__(self, points: np.ndarray, times: np.ndarray, degree: int, v0: np.ndarray,
+                 limits: Limits, margin: float) -> None:
+        self.points, self.times, self.k = points, times, degree
+        self.knots = clamped_knots(times, degree, _INTERIOR_KNOTS)
+        self.n_c = len(self.knots) - degree - 1
+        spans = np.unique(self.knots[degree:-degree])
+        tg = np.concatenate([np.linspace(a, b, _COLLOCATION_PER_SPAN, endpoint=False)
+                             for a, b in zip(spans[:-1], spans[1:])] + [spans[-1:]])
+        self.tg = tg
+        self.D = [basis_matrix(self.knots, degree, tg, nu) for nu in range(4)]
+        # equality constraints (per axis, identical rows for x and y)
+        t0, tf = times[0], times[-1]
+        E = [basis_matrix(self.knots, degree, times, 0),
+             basis_matrix(self.knots, degree, [t0], 1),
+             basis_matrix(self.knots, degree, [t0, tf], 2),
+             basis_matrix(self.knots, degree, [t0, tf], 3)]
+        self.E = np.vstack(E)
+        self.e_rhs = np.vstack([points, v0[None, :], np.zeros((4, 2))])
+        H1 = derivative_gram(self.knots, degree, 3)
+        self.H1 = H1
+        n_c = self.n_c
+        self.Hj = np.zeros((2 * n_c, 2 * n_c))
+        self.Hj[:n_c, :n_c] = H1
+        self.Hj[n_c:, n_c:] = H1
+        m_e = self.E.shape[0]
+        E2 = np.zeros((2 * m_e, 2 * n_c))
+        E2[:m_e, :n_c] = self.E
+        E2[m_e:, n_c:] = self.E
+        self.K = np.zeros((2 * n_c + 2 * m_e, 2 * n_c + 2 * m_e))
+        self.K[2 * n_c:, : 2 * n_c] = E2
+        self.K[: 2 * n_c, 2 * n_c:] = E2.T
+        self.beq = np.concatenate([self.e_rhs[:, 0], self.e_rhs[:, 1]])
+        self.dt_g = np.gradient(tg)
+        m = margin
+        dv = limits.airspeed_max - limits.airspeed_min
+        self.v_lo = limits.airspeed_min + m * dv
+        self.v_hi = limits.airspeed_max - m * dv
+        self.a_max = limits.airspeed_rate * (1 - m)
+        self.tan_max = math.tan(limits.bank * (1 - m))
+        self.phidot_max = limits.bank_rate * (1 - m)
+        self.solves = 0
+
+    def unconstrained(self) -> np.ndarray:
+        """Minimum-jerk interpolant (equality constraints only), coefficients (n_c, 2)."""
+        n, m = self.n_c, self.E.shape[0]
+        K = np.block([[self.H1, self.E.T], [self.E, np.zeros((m, m))]])
+        rhs = np.vstack([np.zeros((n, 2)), self.e_rhs])
+        sol = np.linalg.lstsq(K, rhs, rcond=None)[0]
+        return sol[:n]
+
+    def rows(self, c_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Limit rows linearised at ``c_prev``: ``(M (4 n_g, 2 n_c), lo, hi)`` in units of
+        their limits (rows: airspeed, airspeed rate, bank, bank rate)."""
+        D0, D1, D2, D3 = self.D
+        zd, zdd = D1 @ c_prev, D2 @ c_prev
+        v = np.maximum(np.hypot(zd[:, 0], zd[:, 1]), 1e-6)
+        e = zd / v[:, None]
+        nrm = np.column_stack([-e[:, 1], e[:, 0]])
+        psidot = (e[:, 0] * zdd[:, 1] - e[:, 1] * zdd[:, 0]) / v
+        tanphi = (nrm * zdd).sum(1) / G
+        cos2 = 1.0 / (1.0 + tanphi**2)
+        n_g = self.tg.size
+
+        def rows(w: np.ndarray, M: np.ndarray) -> np.ndarray:
+            return np.hstack([w[:, :1] * M, w[:, 1:] * M])
+
+        speed = rows(e, D1) / self.v_hi
+        accel = rows(e, D2) / self.a_max
+        bank = rows(nrm, D2) / (G * self.tan_max)
+        brate = (rows(nrm, D3) - psidot[:, None] * rows(e, D2)) * (cos2 / (G * self.phidot_max))[:, None]
+        M = np.vstack([speed, accel, bank, brate])
+        lo = np.concatenate([np.full(n_g, self.v_lo / self.v_hi), -np.ones(3 * n_g)])
+        hi = np.ones(4 * n_g)
+        return M, lo, hi
+
+    def solve(self, c_prev: np.ndarray, weights: np.ndarray, cost_scale: float,
+              accel_weight: float) -> tuple[np.ndarray, np.ndarray]:
+        """One penalty-SCP step linearised at ``c_prev``.
+
+        Minimises ``J_jerk / cost_scale + accel_weight ∫ (e·z̈ / a_max)² dt
+        + Σ_g w_g (m_g·c − clip(m_g·c_prev, lo_g, hi_g))²`` subject to the equality
+        constraints, by one dense KKT solve. Rows whose current value lies outside its
+        interval are pulled to the nearest bound with weight ``w_g``; the caller raises
+        ``w_g`` where a limit stays violated (a quadratic-penalty continuation).
+
+        Returns the new coefficients ``(n_c, 2)`` and the relative violations
+        ``(4 n_g,)`` of the previous iterate.
+        """
+        n = self.n_c
+        M, lo, hi = self.rows(c_prev)
+        x_prev = np.concatenate([c_prev[:, 0], c_prev[:, 1]])
+        val = M @ x_prev
+        viol = np.maximum(val - hi, lo - val).clip(min=0.0)
+        target = np.clip(val, lo + 0.02 * (hi - lo), hi - 0.02 * (hi - lo))
+        n_g = self.tg.size
+        dt = self.dt_g
+        w = weights * np.tile(dt, 4)
+        w[n_g:2 * n_g] += accel_weight * dt
+        acc_t = target.copy()
+        acc_t[n_g:2 * n_g] = np.where(weights[n_g:2 * n_g] > 0, target[n_g:2 * n_g], 0.0)
+        H = self.Hj / cost_scale + (M * w[:, None]).T @ M
+        g = -(M * w[:, None]).T @ acc_t
+        self.K[: 2 * n, : 2 * n] = H
+        rhs = np.concatenate([-g, self.beq])
+        x = np.linalg.solve(self.K, rhs)
+        self.solves += 1
+        return np.column_stack([x[:n], x[n:2 * n]]), viol
+
+
+def _arc_lengths(knots: np.ndarray, k: int, c: np.ndarray, times: np.ndarray) -> np.ndarray:
+    d = BSpline(knots, c, k).derivative(1)
+    gx, gw = np.polynomial.legendre.leggauss(24)
+    out = []
+    for a, b in zip(times[:-1], times[1:]):
+        tt = 0.5 * (a + b) + 0.5 * (b - a) * gx
+        zd = d(tt)
+        out.append(0.5 * (b - a) * float(gw @ np.hypot(zd[:, 0], zd[:, 1])))
+    return np.array(out)
+
+
+def _attempt(points: np.ndarray, seg_len: np.ndarray, cruise: float, degree: int, heading0: float,
+             v_start: float | None, limits: Limits, margin: float) -> tuple[Trajectory, VerificationReport, int, np.ndarray, float]:
+    """Plan for one cruise speed; returns (trajectory, report, qp solves, seg lengths, slack max)."""
+    solves = 0
+    L = seg_len.copy()
+    traj = rep = None
+    smax = np.inf
+    for _ in range(3):   # time allocation ↔ arc length fixed point
+        times = np.concatenate([[0.0], np.cumsum(L / cruise)])
+        v0 = (v_start if v_start is not None else cruise) * np.array([math.cos(heading0), math.sin(heading0)])
+        qp = _SplineQP(points, times, degree, v0, limits, margin)
+        c = qp.unconstrained()
+        cost0 = max(float(np.sum(c * (qp.H1 @ c))), 1e-12)
+        weights = np.zeros(4 * qp.tg.size)
+        worst = []
+        for _it in range(_SCP_ITERS):
+            c, viol = qp.solve(c, weights, cost0, _ACCEL_WEIGHT)
+            bad = viol > 0
+            if not bad.any() and _it > 1:
+                break
+            worst.append(float(viol.max()))
+            if len(worst) > 6 and worst[-1] > worst[-2] > worst[-3] > worst[-4]:
+                break   # the penalty continuation diverges: this allocation is infeasible
+            weights = np.where(bad, np.maximum(weights * 4.0, _PENALTY0), weights)
+        solves += qp.solves
+        smax = float(viol.max())
+        spline = BSpline(qp.knots, c, degree, extrapolate=False)
+        traj = Trajectory(spline, UAV3DOF(), 0.0, times, points)
+        rep = verify(traj, limits)
+        L_new = _arc_lengths(qp.knots, degree, c, times)
+        if np.max(np.abs(L_new - L) / L) < 1e-3:
+            break
+        L = L_new
+    assert traj is not None and rep is not None  # loop runs at least once  # noqa: S101
+    return traj, rep, solves, L, smax
+
+
+def plan(mission: Mission, limits: Limits = Limits(), settings: PlannerSettings = PlannerSettings()) -> Plan:
+    """Plan a verified flat trajectory from ``mission.start`` through its waypoints.
+
+    Parameters
+    ----------
+    mission : Mission
+        Start (position, optional heading and airspeed) and waypoints.
+    limits : Limits
+        Airspeed range, bank, airspeed-rate and bank-rate limits.
+    settings : PlannerSettings
+        Degree, cruise speed, objective and optimisation margin.
+
+    Returns
+    -------
+    Plan
+        The trajectory and its verification report (every limit met).
+
+    Raises
+    ------
+    ScenarioError
+        Fewer than one waypoint, non-finite or duplicate consecutive points, a start
+        airspeed outside the limits.
+    InfeasibleTrajectoryError
+        No time allocation meets every limit; the message names the limit, the nearest
+        waypoint and the excess.
+    """
+    t_start = time.perf_counter()
+    points = np.vstack([mission.start[None, :2], mission.waypoints[:, :2]])
+    _validate(points)
+    if settings.degree < 4:
+        raise ScenarioError(f"planner.degree: expected >= 4, got {settings.degree}")
+    v_start = mission.start_airspeed
+    if v_start is not None and not (limits.airspeed_min <= v_start <= limits.airspeed_max):
+        raise ScenarioError(f"mission.start_airspeed: {v_start} m/s is outside limits.airspeed "
+                            f"[{limits.airspeed_min}, {limits.airspeed_max}]")
+    d01 = points[1] - points[0]
+    heading0 = (float(mission.start_heading) if mission.start_heading is not None
+                else math.atan2(d01[1], d01[0]))
+    chord = np.hypot(*np.diff(points, axis=0).T)
+    vmin, vmax = limits.airspeed_min, limits.airspeed_max
+    dv = vmax - vmin
+    m = settings.margin
+    lo_v, hi_v = vmin + 2 * m * dv, vmax - 2 * m * dv
+    if settings.cruise_speed is not None:
+        if not vmin <= settings.cruise_speed <= vmax:
+            raise ScenarioError(f"planner.cruise_speed: {settings.cruise_speed} m/s is outside "
+                                f"limits.airspeed [{vmin}, {vmax}]")
+    solves = 0
+    best: tuple | None = None
+    L = chord * 1.02
+    altitude = float(mission.start[2])
+
+    def run(v: float) -> tuple:
+        nonlocal solves, L
+        res = _attempt(points, L, v, settings.degree, heading0, v_start, limits, m)
+        solves += res[2]
+        if res[1].ok:
+            L = res[3]
+        return res
+
+    def rel_excess(rep: VerificationReport) -> float:
+        return max(rep.excess[k] / getattr(limits, "bank" if k == "bank" else k)
+                   for k in rep.excess)
+
+    failures: list[tuple] = []
+    if settings.objective == "smoothness":
+        v = settings.cruise_speed if settings.cruise_speed is not None else 0.5 * (vmin + vmax)
+        res = run(v)
+        if res[1].ok:
+            best = (v, res)
+        else:
+            failures.append((v, res))
+    else:
+        # shortest duration: the largest cruise speed that verifies. First find a
+        # feasible speed (mid-range, then slower), then bisect toward the fastest.
+        hi = settings.cruise_speed if settings.cruise_speed is not None else hi_v
+        for frac in (0.5, 0.3, 0.15, 0.05):
+            v = min(hi, vmin + frac * dv) if settings.cruise_speed is None else hi * (0.5 + frac)
+            v = max(min(v, hi), lo_v)
+            res = run(v)
+            if res[1].ok:
+                best = (v, res)
+                break
+            failures.append((v, res))
+        if best is not None:
+            lo = best[0]
+            res = run(hi) if hi > lo else None
+            if res is not None and res[1].ok:
+                best = (hi, res)
+            else:
+                for _ in range(5):
+                    if hi - lo < 0.02 * dv:
+                        break
+                    mid = 0.5 * (lo + hi)
+                    r = run(mid)
+                    if r[1].ok:
+                        best, lo = (mid, r), mid
+                    else:
+                        hi = mid
+    if best is None:
+        v_f, res_f = min(failures, key=lambda f: rel_excess(f[1][1]))
+        _raise_infeasible(res_f[0], res_f[1], limits)
+    v, (traj, rep, _, _, _) = best
+    traj = Trajectory(traj.spline, traj.system, altitude, traj.waypoint_times, traj.waypoints)
+    return Plan(traj, rep, time.perf_counter() - t_start, float(v), solves)
+
+
+def _raise_infeasible(traj: Trajectory, rep: VerificationReport, limits: Limits) -> None:
+    name = max(rep.excess, key=lambda k: rep.excess[k] / {
+        "airspeed_min": limits.airspeed_min, "airspeed_max": limits.airspeed_max,
+        "bank": limits.bank, "airspeed_rate": limits.airspeed_rate,
+        "bank_rate": limits.bank_rate}[k])
+    t = rep.worst_time[name]
+    wp = int(np.argmin(np.abs(traj.waypoint_times - t)))
+    unit = {"airspeed_min": "m/s", "airspeed_max": "m/s", "bank": "rad",
+            "airspeed_rate": "m/s^2", "bank_rate": "rad/s"}[name]
+    where = "the start" if wp == 0 else f"waypoint {wp - 1} {traj.waypoints[wp].tolist()}"
+    raise InfeasibleTrajectoryError(
+        f"no trajectory meets the limit '{name}': exceeded by {rep.excess[name]:.4g} {unit} near "
+        f"{where} even at the slowest admissible cruise speed (waypoints too close for the turn "
+        f"radius and rates the limits allow?)", constraint=name,
+        waypoint=wp, excess=rep.excess[name])
+
+
+def plan_trajectory(mission: Mission, limits: Limits = Limits(),
+                    settings: PlannerSettings = PlannerSettings()) -> Trajectory:
+    """Like :func:`plan` but returns only the trajectory."""
+    return plan(mission, limits, settings).trajectory
+
+
+def plan_scenario(scenario: Scenario) -> Trajectory:
+    """Plan the reference of a :class:`~flatmpc.scenario.Scenario`."""
+    return plan(scenario.mission, scenario.limits, scenario.planner).trajectory
