@@ -12,6 +12,8 @@ import importlib
 import sys
 from collections.abc import Sequence
 
+from threadpoolctl import threadpool_limits
+
 from .errors import FlatMPCError
 
 __all__ = ["main", "COMMANDS"]
@@ -48,7 +50,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = _parser()
     args = parser.parse_args(argv)
     try:
-        return int(args.func(args) or 0)
+        # flatmpc's matrices are small: multi-threaded BLAS only adds contention there
+        # (measured 10-100x slower planning on a busy 2-core machine)
+        with threadpool_limits(limits=1, user_api="blas"):
+            return int(args.func(args) or 0)
     except FlatMPCError as e:
         print(f"flatmpc {args.command}: error: {e}", file=sys.stderr)
         return 2

@@ -1,0 +1,36 @@
+"""Shared test fixtures.
+
+BLAS is limited to one thread for the whole session: the project's matrices are small,
+and threaded BLAS on a 2-core CI machine only adds contention.
+"""
+
+from __future__ import annotations
+
+import pytest
+from threadpoolctl import threadpool_limits
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _single_threaded_blas():
+    with threadpool_limits(limits=1, user_api="blas"):
+        yield
+
+
+@pytest.fixture(scope="session")
+def paper_scenario():
+    from flatmpc.scenario import load_scenario
+
+    return load_scenario("paper")
+
+
+@pytest.fixture(scope="session")
+def paper_plan(paper_scenario):
+    from flatmpc.planner import plan
+
+    sc = paper_scenario
+    return plan(sc.mission, sc.limits, sc.planner)
+
+
+@pytest.fixture(scope="session")
+def paper_trajectory(paper_plan):
+    return paper_plan.trajectory
