@@ -1,0 +1,93 @@
+"""``flatmpc trajectory``: plan the reference of a scenario, verify it, write it out."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import ScenarioError
+
+__all__ = ["add_parser", "run", "plan_summary"]
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("trajectory", help="plan and verify the flat reference trajectory",
+                       description="Plan the flat B-spline reference of SCENARIO, verify every "
+                                   "limit on a fine grid, and write it out.")
+    p.add_argument("scenario", nargs="?", default="paper",
+                   help="TOML file or built-in name (default: paper)")
+    p.add_argument("--out", metavar="DIR", help="write trajectory.npz and the figures here")
+    p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    p.add_argument("--samples", metavar="FILE.csv", help="export the reference sampled at --rate")
+    p.add_argument("--rate", type=float, default=10.0, metavar="HZ",
+                   help="sampling rate of --samples [Hz] (default 10)")
+    p.set_defaults(func=run)
+
+
+def plan_summary(plan) -> dict:  # noqa: ANN001 - a planner.Plan
+    """The JSON summary of a :class:`~flatmpc.planner.Plan` (keys documented in the README)."""
+    r, tr = plan.report, plan.trajectory
+    return {
+        "duration_s": tr.duration,
+        "length_m": tr.length,
+        "waypoint_error_max_m": r.waypoint_error_max_m,
+        "airspeed_min": r.airspeed_min,
+        "airspeed_max": r.airspeed_max,
+        "bank_max_abs": r.bank_max_abs,
+        "airspeed_rate_max_abs": r.airspeed_rate_max_abs,
+        "bank_rate_max_abs": r.bank_rate_max_abs,
+        "max_violation": r.max_violation,
+        "cruise_speed": plan.cruise_speed,
+        "verification_points": r.grid_points,
+        "solve_s": plan.solve_s,
+    }
+
+
+def samples_csv(traj, rate: float) -> str:  # noqa: ANN001 - a Trajectory
+    """The reference sampled at ``rate`` Hz as CSV text ``t,x,y,psi,v_a,phi`` (SI)."""
+    if not math.isfinite(rate) or rate <= 0:
+        raise ScenarioError(f"--rate: expected a sampling rate > 0 Hz, got {rate}")
+    n = int(math.floor(traj.duration * rate + 1e-9)) + 1
+    t = traj.t0 + np.arange(n) / rate
+    x, u = traj.state_input(t)
+    data = np.column_stack([t, x, u])
+    lines = ["t,x,y,psi,v_a,phi"] + [",".join(f"{v:.9g}" for v in row) for row in data]
+    return "\n".join(lines) + "\n"
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..io import atomic_write_text, save_trajectory
+    from ..planner import plan
+    from ..scenario import load_scenario
+
+    sc = load_scenario(args.scenario)
+    if args.samples is not None and (not math.isfinite(args.rate) or args.rate <= 0):
+        raise ScenarioError(f"--rate: expected a sampling rate > 0 Hz, got {args.rate}")
+    p = plan(sc.mission, sc.limits, sc.planner)
+    summary = plan_summary(p)
+    if args.out:
+        from ..plots.trajectory import plot_reference_inputs, plot_reference_path
+
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        save_trajectory(out / "trajectory.npz", p.trajectory)
+        plot_reference_path(p.trajectory, out / "fig8_6_reference_path.png",
+                            f"Reference trajectory ({sc.name})")
+        plot_reference_inputs(p.trajectory, sc.limits, out / "fig8_7_reference_inputs.png")
+        atomic_write_text(out / "trajectory_summary.json", json.dumps(summary, indent=2) + "\n")
+    if args.samples:
+        atomic_write_text(Path(args.samples), samples_csv(p.trajectory, args.rate))
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"{sc.name}: {summary['length_m']:.1f} m in {summary['duration_s']:.1f} s "
+              f"(cruise {summary['cruise_speed']:.2f} m/s), max waypoint error "
+              f"{summary['waypoint_error_max_m']:.2e} m, max violation {summary['max_violation']:.3g}, "
+              f"planned in {summary['solve_s']:.2f} s")
+        if args.out:
+            print(f"wrote {args.out}/trajectory.npz and figures")
+    return 0

@@ -1,0 +1,76 @@
+"""Figures of a reference trajectory, like the chapter's Figs. 8.6 and 8.7."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..limits import Limits
+from ..trajectory import Trajectory
+from .style import LIMIT_STYLE, plt, save_figure
+
+__all__ = ["plot_reference_path", "plot_reference_inputs"]
+
+
+def plot_reference_path(traj: Trajectory, path: str | Path, title: str = "Reference trajectory") -> Path:
+    """Fig. 8.6: the path through the waypoints (east on the horizontal axis, north up)
+    with heading arrows, and the heading angle against time."""
+    t = np.linspace(traj.t0, traj.tf, 2000)
+    x = traj.state(t)
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(12, 5.2), gridspec_kw={"width_ratios": [1.2, 1]})
+    ax.plot(x[:, 1], x[:, 0], color="tab:blue", lw=1.6, label="reference")
+    wp = traj.waypoints
+    ax.plot(wp[1:, 1], wp[1:, 0], "o", color="tab:red", ms=7, label="waypoints")
+    ax.plot(wp[0, 1], wp[0, 0], "s", color="k", ms=7, label="start")
+    for i, (n, e) in enumerate(wp[1:, :2]):
+        ax.annotate(str(i), (e, n), textcoords="offset points", xytext=(6, 6), fontsize=9)
+    ta = np.linspace(traj.t0, traj.tf, 24)
+    xa = traj.state(ta)
+    ax.quiver(xa[:, 1], xa[:, 0], np.sin(xa[:, 2]), np.cos(xa[:, 2]), angles="xy",
+              scale=30, width=0.004, color="tab:green", label="heading")
+    ax.set_xlabel("east y [m]")
+    ax.set_ylabel("north x [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(alpha=0.3)
+    ax.legend(loc="best", fontsize=9)
+    ax.set_title(title)
+    ax2.plot(t, np.degrees(x[:, 2]), color="tab:blue")
+    ax2.plot(traj.waypoint_times, np.degrees(traj.state(traj.waypoint_times)[:, 2]), "o",
+             color="tab:red", ms=5, label="waypoint times")
+    ax2.set_xlabel("t [s]")
+    ax2.set_ylabel("heading Ψ [deg] (unwrapped, from north toward east)")
+    ax2.grid(alpha=0.3)
+    ax2.legend(fontsize=9)
+    ax2.set_title("Heading")
+    return save_figure(fig, path)
+
+
+def plot_reference_inputs(traj: Trajectory, limits: Limits, path: str | Path) -> Path:
+    """Fig. 8.7: airspeed and bank angle and their derivatives, with the limits drawn."""
+    t = np.linspace(traj.t0, traj.tf, 3000)
+    u = traj.input(t)
+    du = traj.input_rate(t)
+    fig, axs = plt.subplots(2, 2, figsize=(12, 6.5), sharex=True)
+    rows = [
+        (axs[0, 0], u[:, 0], "airspeed v_a [m/s]", (limits.airspeed_min, limits.airspeed_max)),
+        (axs[0, 1], u[:, 1], "bank Φ [rad]", (-limits.bank, limits.bank)),
+        (axs[1, 0], du[:, 0], "dv_a/dt [m/s²]", (-limits.airspeed_rate, limits.airspeed_rate)),
+        (axs[1, 1], du[:, 1], "dΦ/dt [rad/s]", (-limits.bank_rate, limits.bank_rate)),
+    ]
+    for ax, y, label, (lo, hi) in rows:
+        ax.plot(t, y, color="tab:blue", lw=1.2)
+        ax.axhline(lo, **LIMIT_STYLE)
+        ax.axhline(hi, **LIMIT_STYLE, label="limit")
+        pad = 0.08 * (hi - lo)
+        ax.set_ylim(min(lo, y.min()) - pad, max(hi, y.max()) + pad)
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+        for tw in traj.waypoint_times[1:]:
+            ax.axvline(tw, color="0.7", lw=0.6, zorder=0)
+    axs[0, 1].legend(loc="upper right", fontsize=9)
+    axs[1, 0].set_xlabel("t [s]")
+    axs[1, 1].set_xlabel("t [s]")
+    fig.suptitle("Reference inputs and their rates (grey lines: waypoint times)")
+    fig.tight_layout()
+    return save_figure(fig, path)

@@ -1,0 +1,164 @@
+"""Trajectory generation: waypoints, limits (verified), physics, typed failures."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from scipy.integrate import solve_ivp
+
+from flatmpc.errors import InfeasibleTrajectoryError, ScenarioError
+from flatmpc.limits import Limits
+from flatmpc.models.uav3dof import UAV3DOF
+from flatmpc.planner import plan, verify
+from flatmpc.scenario import Mission, PlannerSettings
+
+WAYPOINT_TOL = 1e-6   # m
+
+
+def test_paper_trajectory_passes_every_waypoint_and_meets_every_limit(paper_plan, paper_scenario):
+    tr, rep = paper_plan.trajectory, paper_plan.report
+    assert rep.ok and rep.max_violation == 0.0
+    pts = np.vstack([paper_scenario.mission.start[:2], paper_scenario.mission.waypoints[:, :2]])
+    np.testing.assert_allclose(tr.flat(tr.waypoint_times), pts, atol=WAYPOINT_TOL)
+    lim = paper_scenario.limits
+    assert lim.airspeed_min <= rep.airspeed_min and rep.airspeed_max <= lim.airspeed_max
+    assert rep.bank_max_abs <= lim.bank and rep.bank_rate_max_abs <= lim.bank_rate
+    assert rep.airspeed_rate_max_abs <= lim.airspeed_rate
+    # the verification grid is at least 10x the collocation grid (6 points per knot span)
+    n_spans = np.unique(tr.spline.t[tr.degree:-tr.degree]).size - 1
+    assert rep.grid_points >= 10 * 6 * n_spans
+    # an independent, even finer check
+    fine = verify(tr, lim, points_per_span=400)
+    assert fine.ok
+    assert tr.altitude == 150.0
+
+
+def test_start_heading_and_steady_start(paper_trajectory):
+    tr = paper_trajectory
+    x0, u0 = tr.state_input(tr.t0)
+    np.testing.assert_allclose(x0[0, :2], [0.0, 0.0], atol=1e-9)
+    np.testing.assert_allclose(x0[0, 2], math.atan2(200, 500), atol=1e-9)   # toward waypoint 0
+    np.testing.assert_allclose(u0[0, 1], 0.0, atol=1e-9)                    # wings level
+    np.testing.assert_allclose(tr.input_rate(tr.t0)[0], 0.0, atol=1e-9)
+
+
+def test_open_loop_simulation_of_planned_inputs_reproduces_planned_states(paper_trajectory):
+    """Physics check: integrate (8.35) with u_ref(t) and compare with x_ref(t)."""
+    tr = paper_trajectory
+    sys = UAV3DOF()
+
+    def rhs(t, x):
+        return sys.dynamics(x, tr.input(t)[0])
+
+    t_eval = np.linspace(tr.t0, tr.tf, 400)
+    sol = solve_ivp(rhs, (tr.t0, tr.tf), tr.state(tr.t0)[0], t_eval=t_eval, rtol=1e-10, atol=1e-8,
+                    method="DOP853")
+    err = np.hypot(*(sol.y[:2].T - tr.state(t_eval)[:, :2]).T)
+    assert err.max() < 0.05, err.max()        # metres, after ~3.5 km of flight
+    np.testing.assert_allclose(sol.y[2], tr.state(t_eval)[:, 2], atol=1e-4)
+
+
+def test_three_d_waypoints_keep_the_start_altitude():
+    m = Mission(np.array([0.0, 0.0, 80.0]), np.array([[400.0, 0.0], [800.0, 300.0]]))
+    assert np.all(m.waypoints[:, 2] == 80.0)
+    p = plan(m)
+    assert p.report.ok and p.trajectory.altitude == 80.0
+
+
+def test_given_start_heading_and_airspeed_are_met():
+    m = Mission(np.array([0.0, 0.0, 100.0]), np.array([[500.0, 300.0], [900.0, 0.0]]),
+                start_heading=0.3, start_airspeed=20.0)
+    p = plan(m)
+    x0, u0 = p.trajectory.state_input(0.0)
+    np.testing.assert_allclose([x0[0, 2], u0[0, 0]], [0.3, 20.0], atol=1e-8)
+    assert p.report.ok
+
+
+def test_smoothness_objective_keeps_the_cruise_speed():
+    m = Mission(np.array([0.0, 0.0, 100.0]), np.array([[500.0, 300.0], [900.0, 0.0]]))
+    p = plan(m, Limits(), PlannerSettings(objective="smoothness", cruise_speed=20.0))
+    assert p.report.ok and abs(p.cruise_speed - 20.0) < 1e-12
+    assert 19.0 < p.report.airspeed_min and p.report.airspeed_max < 21.0
+
+
+def test_duration_objective_is_faster_than_smoothness():
+    m = Mission(np.array([0.0, 0.0, 100.0]), np.array([[500.0, 300.0], [900.0, 0.0]]))
+    fast = plan(m)
+    slow = plan(m, Limits(), PlannerSettings(objective="smoothness"))
+    assert fast.trajectory.duration < slow.trajectory.duration
+
+
+# ------------------------------------------------------------------ property tests
+@st.composite
+def feasible_missions(draw):
+    """Random walks of waypoints 350-700 m apart turning at most 100° each."""
+    n = draw(st.integers(1, 5))
+    heading = draw(st.floats(-math.pi, math.pi))
+    pts = [np.zeros(2)]
+    psi = heading
+    for i in range(n):
+        if i:
+            psi += draw(st.floats(-1.75, 1.75))
+        d = draw(st.floats(350.0, 700.0))
+        pts.append(pts[-1] + d * np.array([math.cos(psi), math.sin(psi)]))
+    pts = np.array(pts)
+    return Mission(np.array([0.0, 0.0, 120.0]), pts[1:])
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(feasible_missions())
+def test_random_feasible_missions_verify(mission):
+    p = plan(mission)
+    assert p.report.ok
+    pts = np.vstack([mission.start[:2], mission.waypoints[:, :2]])
+    np.testing.assert_allclose(p.trajectory.flat(p.trajectory.waypoint_times), pts, atol=WAYPOINT_TOL)
+
+
+@settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.tuples(st.floats(-300, 300), st.floats(-300, 300)), min_size=1, max_size=5))
+def test_any_mission_verifies_or_fails_typed(wps):
+    """Never a silently violating trajectory: a verified plan, or a typed error."""
+    m = Mission(np.array([0.0, 0.0, 100.0]), np.array(wps))
+    try:
+        p = plan(m)
+    except (InfeasibleTrajectoryError, ScenarioError) as e:
+        assert str(e)
+        return
+    assert p.report.ok
+    assert verify(p.trajectory, Limits(), points_per_span=200).ok
+
+
+# ------------------------------------------------------------------ failures
+def test_waypoints_too_close_for_the_turn_radius_are_infeasible():
+    # a hairpin: 60 m out and back, far tighter than the ~100 m turn radius at 0.43 rad bank
+    m = Mission(np.array([0.0, 0.0, 100.0]), np.array([[60.0, 0.0], [60.0, 40.0], [0.0, 40.0]]))
+    with pytest.raises(InfeasibleTrajectoryError) as ei:
+        plan(m)
+    e = ei.value
+    assert e.constraint in ("airspeed_min", "airspeed_max", "bank", "airspeed_rate", "bank_rate")
+    assert e.excess > 0 and e.waypoint is not None
+    assert e.constraint in str(e) and "exceeded by" in str(e)
+
+
+def test_duplicate_consecutive_waypoints_are_rejected():
+    with pytest.raises(ScenarioError, match=r"waypoints\[1\].*duplicate"):
+        plan(Mission(np.array([0.0, 0.0, 100.0]), np.array([[500.0, 0.0], [500.0, 0.0]])))
+    with pytest.raises(ScenarioError, match="duplicate of mission.start"):
+        plan(Mission(np.array([0.0, 0.0, 100.0]), np.array([[0.0, 0.0], [500.0, 0.0]])))
+
+
+def test_nan_and_empty_waypoints_are_rejected():
+    with pytest.raises(ScenarioError, match=r"waypoints\[0\]\[1\]"):
+        Mission(np.array([0.0, 0.0, 100.0]), np.array([[500.0, np.nan]]))
+    with pytest.raises(ScenarioError, match="at least one waypoint"):
+        Mission(np.array([0.0, 0.0, 100.0]), np.zeros((0, 3)))
+
+
+def test_start_airspeed_outside_limits_is_rejected():
+    m = Mission(np.array([0.0, 0.0, 100.0]), np.array([[500.0, 0.0]]), start_airspeed=30.0)
+    with pytest.raises(ScenarioError, match="start_airspeed"):
+        plan(m)
