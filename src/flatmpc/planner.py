@@ -46,6 +46,8 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 from scipy.interpolate import BSpline
 
 from .errors import InfeasibleTrajectoryError, ScenarioError
@@ -67,6 +69,7 @@ _INTERIOR_KNOTS = 3           # extra knots per waypoint segment
 _PENALTY0 = 10.0              # first weight of a violated limit row (cost normalised to ~1)
 _ACCEL_WEIGHT = 1.0           # weight of the tangential acceleration (keeps v_a steady)
 _SCP_ITERS = 25
+_DENSE_MAX = 240              # unknowns up to which the KKT system is solved dense
 _VERIFY_TOL = 1e-9            # relative tolerance of the verification
 _MIN_SEGMENT_M = 1.0          # consecutive waypoints closer than this are duplicates
 
@@ -212,6 +215,24 @@ class _SplineQP:
                              for a, b in zip(spans[:-1], spans[1:])] + [spans[-1:]])
         self.tg = tg
         self.D = [basis_matrix(self.knots, degree, tg, nu) for nu in range(4)]
+        # banded: each row touches degree+1 coefficients; sparse keeps the cost linear in
+        # the number of waypoints
+        pattern = sp.csr_matrix((np.abs(self.D[1]) + np.abs(self.D[2]) + np.abs(self.D[3])) > 0)
+        pattern.sort_indices()
+        r, cidx = pattern.nonzero()
+        self.pcount = np.diff(pattern.indptr)
+        self.pvals = {nu: self.D[nu][r, cidx] for nu in (1, 2, 3)}
+        nnz = r.size
+        X = sp.csr_matrix((np.arange(1, nnz + 1, dtype=float), pattern.indices, pattern.indptr),
+                          shape=pattern.shape)
+        Y = sp.csr_matrix((np.arange(nnz + 1, 2 * nnz + 1, dtype=float), pattern.indices,
+                           pattern.indptr), shape=pattern.shape)
+        XY = sp.hstack([X, Y], format="csr")
+        XY.sort_indices()
+        self.pperm = XY.data.astype(np.int64) - 1
+        n_g = tg.size
+        self.M_indices = np.tile(XY.indices, 4)
+        self.M_indptr = np.concatenate([XY.indptr[:-1] + i * XY.nnz for i in range(4)] + [[4 * XY.nnz]])
         # equality constraints (per axis, identical rows for x and y)
         t0, tf = times[0], times[-1]
         E = [basis_matrix(self.knots, degree, times, 0),
@@ -230,9 +251,14 @@ class _SplineQP:
         E2 = np.zeros((2 * m_e, 2 * n_c))
         E2[:m_e, :n_c] = self.E
         E2[m_e:, n_c:] = self.E
-        self.K = np.zeros((2 * n_c + 2 * m_e, 2 * n_c + 2 * m_e))
-        self.K[2 * n_c:, : 2 * n_c] = E2
-        self.K[: 2 * n_c, 2 * n_c:] = E2.T
+        self.E2 = sp.csr_matrix(E2)
+        self.Hj_s = sp.csr_matrix(self.Hj)
+        # dense KKT for small problems (lower overhead), sparse beyond
+        self.sparse = 2 * n_c > _DENSE_MAX
+        if not self.sparse:
+            self.K = np.zeros((2 * n_c + 2 * m_e, 2 * n_c + 2 * m_e))
+            self.K[2 * n_c:, : 2 * n_c] = E2
+            self.K[: 2 * n_c, 2 * n_c:] = E2.T
         self.beq = np.concatenate([self.e_rhs[:, 0], self.e_rhs[:, 1]])
         self.dt_g = np.gradient(tg)
         m = margin
@@ -265,14 +291,25 @@ class _SplineQP:
         cos2 = 1.0 / (1.0 + tanphi**2)
         n_g = self.tg.size
 
-        def rows(w: np.ndarray, M: np.ndarray) -> np.ndarray:
-            return np.hstack([w[:, :1] * M, w[:, 1:] * M])
-
-        speed = rows(e, D1) / self.v_hi
-        accel = rows(e, D2) / self.a_max
-        bank = rows(nrm, D2) / (G * self.tan_max)
-        brate = (rows(nrm, D3) - psidot[:, None] * rows(e, D2)) * (cos2 / (G * self.phidot_max))[:, None]
-        M = np.vstack([speed, accel, bank, brate])
+        sb = (cos2 / (G * self.phidot_max))[:, None]
+        # row weights along the tangent/normal for each block, on D1, D2, D3
+        blocks = [
+            ((e / self.v_hi, D1, 1),),
+            ((e / self.a_max, D2, 2),),
+            ((nrm / (G * self.tan_max), D2, 2),),
+            ((nrm * sb, D3, 3), (-psidot[:, None] * e * sb, D2, 2)),
+        ]
+        if not self.sparse:
+            M = np.vstack([sum(np.hstack([w[:, :1] * D, w[:, 1:] * D]) for w, D, _ in blk)
+                           for blk in blocks])
+        else:
+            vals = []
+            for blk in blocks:
+                vx = sum(self.pvals[nu] * np.repeat(w[:, 0], self.pcount) for w, _, nu in blk)
+                vy = sum(self.pvals[nu] * np.repeat(w[:, 1], self.pcount) for w, _, nu in blk)
+                vals.append(np.concatenate([vx, vy])[self.pperm])
+            M = sp.csr_matrix((np.concatenate(vals), self.M_indices, self.M_indptr),
+                              shape=(4 * n_g, 2 * self.n_c))
         lo = np.concatenate([np.full(n_g, self.v_lo / self.v_hi), -np.ones(3 * n_g)])
         hi = np.ones(4 * n_g)
         return M, lo, hi
@@ -302,11 +339,19 @@ class _SplineQP:
         w[n_g:2 * n_g] += accel_weight * dt
         acc_t = target.copy()
         acc_t[n_g:2 * n_g] = np.where(weights[n_g:2 * n_g] > 0, target[n_g:2 * n_g], 0.0)
-        H = self.Hj / cost_scale + (M * w[:, None]).T @ M
-        g = -(M * w[:, None]).T @ acc_t
-        self.K[: 2 * n, : 2 * n] = H
-        rhs = np.concatenate([-g, self.beq])
-        x = np.linalg.solve(self.K, rhs)
+        rhs = np.empty(2 * n + self.beq.size)
+        rhs[2 * n:] = self.beq
+        if self.sparse:
+            MW = (sp.diags(w) @ M).T
+            H = self.Hj_s / cost_scale + MW @ M
+            rhs[:2 * n] = MW @ acc_t
+            K = sp.bmat([[H, self.E2.T], [self.E2, None]], format="csc")
+            x = spla.spsolve(K, rhs)
+        else:
+            MW = (M * w[:, None]).T
+            self.K[: 2 * n, : 2 * n] = self.Hj / cost_scale + MW @ M
+            rhs[:2 * n] = MW @ acc_t
+            x = np.linalg.solve(self.K, rhs)
         self.solves += 1
         return np.column_stack([x[:n], x[n:2 * n]]), viol
 
