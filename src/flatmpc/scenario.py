@@ -153,6 +153,13 @@ class ControllerSettings:
         linearization) or ``"none"`` (the chapter's literal problem).
     wind_model : bool
         Include the (estimated) wind terms of (8.35) in the prediction model.
+    wind_reference : bool
+        Wind-aware flat maps: reference heading, airspeed and bank from the air-relative
+        velocity ``ż − d`` with the (estimated) wind ``d`` (the chapter: ``ż``).
+    timing : str
+        ``"wind-feasible"`` (fly the reference's path at a virtual-time rate ``σ <= 1``
+        that keeps the wind-aware airspeed within its limits, see
+        :class:`flatmpc.mpc.WindTiming`) or ``"nominal"`` (``τ = t``, the chapter).
     n_lin : int
         Number of linearization points ``N_l`` along the reference.
     model : str
@@ -160,6 +167,11 @@ class ControllerSettings:
         ``"time-varying"`` (each stage uses its own reference point's cell).
     discretization : str
         ``"euler"`` (8.7) or ``"rk4"``.
+    affine : str
+        Affine term of the stage models: ``"cell"`` (the chapter's ``d_j`` (8.14) of the
+        Voronoi cell) or ``"reference"`` (expansion about the reference itself: the
+        cell's ``A_j, B_j`` with ``d_k`` chosen so that the model reproduces
+        ``f^d(x_k^ref, u_k^ref)``, removing the bias ``β_j(x_k^ref, u_k^ref)``).
     alpha_bounds : tuple of 2 floats
         Bounds of the speed-profile factor α (path-following modes with α).
     alpha_weight : float
@@ -178,9 +190,12 @@ class ControllerSettings:
     prediction_dt: float | None = None
     terminal: str = "riccati"
     wind_model: bool = True
+    wind_reference: bool = True
+    timing: str = "wind-feasible"
     n_lin: int = 200
     model: str = "single"
     discretization: str = "euler"
+    affine: str = "reference"
     alpha_bounds: tuple[float, float] = (0.5, 1.5)
     alpha_weight: float = 1.0
     adaptive_horizon: bool = False
@@ -203,11 +218,17 @@ class ControllerSettings:
             raise ScenarioError(f"controller.terminal: expected 'riccati' or 'none', got {self.terminal!r}")
         if not isinstance(self.wind_model, bool):
             raise ScenarioError(f"controller.wind_model: expected true or false, got {self.wind_model!r}")
+        if not isinstance(self.wind_reference, bool):
+            raise ScenarioError(f"controller.wind_reference: expected true or false, got {self.wind_reference!r}")
+        if self.timing not in ("wind-feasible", "nominal"):
+            raise ScenarioError(f"controller.timing: expected 'wind-feasible' or 'nominal', got {self.timing!r}")
         _int("controller.n_lin", self.n_lin, lo=1)
         if self.model not in ("single", "time-varying"):
             raise ScenarioError(f"controller.model: expected 'single' or 'time-varying', got {self.model!r}")
         if self.discretization not in ("euler", "rk4"):
             raise ScenarioError(f"controller.discretization: expected 'euler' or 'rk4', got {self.discretization!r}")
+        if self.affine not in ("cell", "reference"):
+            raise ScenarioError(f"controller.affine: expected 'cell' or 'reference', got {self.affine!r}")
         ab = _vec("controller.alpha_bounds", self.alpha_bounds, 2)
         if not 0 < ab[0] <= ab[1]:
             raise ScenarioError(f"controller.alpha_bounds: expected [lo, hi] with 0 < lo <= hi, got {list(ab)}")

@@ -1,0 +1,931 @@
+"""Linear MPC as a sparse OSQP problem, and the trajectory-tracking controller (8.18)–(8.19).
+
+:class:`LinearMPC` is the generic QP core: a time-varying affine prediction model given per
+stage, diagonal quadratic weights, an optional terminal weight, input boxes, input-rate
+limits and softened state boxes. The QP structure is set up once; each call to
+:meth:`LinearMPC.solve` only updates the bounds (and the matrix values when the model or
+the terminal weight changed), warm-starts from the previous solution and solves.
+
+:class:`TrackingMPC` is the chapter's tracking controller on top of it (Fig. 8.2):
+reference from the flat trajectory, model from a :class:`~flatmpc.linearize.LinearizationTable`
+selected by Voronoi cell, one verb :meth:`TrackingMPC.step`.
+
+The QP
+------
+Decision variables are deviations from the reference, ``δx_k = x_k − x_k^ref``
+(``k = 1..N``) and ``δu_k = u_k − u_k^ref`` (``k = 0..N−1``), plus slacks ``s ≥ 0`` of the
+softened state boxes, so that OSQP's absolute tolerances are meaningful whatever the
+magnitude of the positions. The problem solved is
+
+    min  Σ_{k=1}^{N−1} ‖δx_k‖²_Q + ‖δx_N‖²_P + Σ_{k=0}^{N−1} ‖δu_k‖²_R + ρ Σ s + ρ₂ Σ s²
+    s.t. δx_{k+1} = A_k δx_k + B_k δu_k + c_k,   c_k = A_k x_k^ref + B_k u_k^ref + d_k − x_{k+1}^ref
+         δx_0 = x_p − x_0^ref   (angle errors wrapped to (−π, π])
+         u_min ≤ u_k ≤ u_max
+         |u_0 − u_prev| ≤ Δ_first,   |u_k − u_{k−1}| ≤ Δ_stage   (k ≥ 1; per input, may be ∞)
+         x_min − s_k ≤ x_k ≤ x_max + s_k   (k = 1..N, only components with a finite bound)
+
+which is (8.18)–(8.19) with ``‖·‖_Q`` read as the quadratic form; ``P = 0`` is the
+chapter's literal cost (no terminal term). With ``ρ`` above the largest multiplier of the
+state constraints the L1 penalty is exact: the soft constraints hold whenever they can.
+The input constraints are hard and always feasible together (``u_prev`` is first
+clipped into the box), so the QP is always feasible.
+
+Fallback
+--------
+When OSQP does not return ``solved`` or ``solved inaccurate`` with a finite solution, no
+garbage reaches the plant: the input of the last successful plan for the current time
+(the plan shifted by the steps elapsed since, :attr:`SolverStatus.FALLBACK_SHIFT`) is
+applied; once that plan is exhausted (or if there never was one), the reference input
+(:attr:`SolverStatus.FALLBACK_REF`). Either is projected onto the current box and rate
+limits. Failures are counted in :attr:`LinearMPC.failures`.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+
+from .controller import Controller, SolverStatus, StepInfo
+from .errors import ScenarioError, SolverError
+from .limits import Limits
+from .linearize import WIND_DIM, LinearizationTable, air_relative_reference, discretize
+from .scenario import ControllerSettings
+from .trajectory import Trajectory
+from .wind import Wind
+
+__all__ = ["LinearMPC", "MPCSolution", "ReferenceSampler", "WindTiming", "WindEstimator",
+           "TrackingMPC", "retime_flags",
+           "DEFAULT_OSQP"]
+
+#: OSQP settings used unless overridden (deviation variables: absolute tolerances in m, rad).
+DEFAULT_OSQP: dict[str, Any] = {
+    "verbose": False,
+    "eps_abs": 1e-5,
+    "eps_rel": 1e-5,
+    "max_iter": 4000,
+    "polishing": False,
+    "warm_starting": True,
+    "adaptive_rho": True,
+    "check_termination": 10,
+}
+
+_OK = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
+_TWO_PI = 2.0 * np.pi
+
+
+def _wrap(e: np.ndarray) -> np.ndarray:
+    """Angles wrapped to (−π, π]."""
+    return np.pi - np.mod(np.pi - e, _TWO_PI)
+
+
+def _vecarg(name: str, v: Any, n: int, *, allow_inf: bool = False, default: float | None = None,
+            lo: float | None = None) -> np.ndarray:
+    if v is None:
+        if default is None:
+            raise ScenarioError(f"{name}: expected {n} numbers, got None")
+        return np.full(n, float(default))
+    a = np.asarray(v, float)
+    if a.ndim == 0:
+        a = np.full(n, float(a))
+    if a.shape != (n,):
+        raise ScenarioError(f"{name}: expected {n} numbers, got shape {a.shape}")
+    bad = np.isnan(a) if allow_inf else ~np.isfinite(a)
+    if np.any(bad):
+        raise ScenarioError(f"{name}: expected {'numbers' if allow_inf else 'finite numbers'}, got {a.tolist()}")
+    if lo is not None and np.any(a < lo):
+        raise ScenarioError(f"{name}: expected values >= {lo}, got {a.tolist()}")
+    return a
+
+
+@dataclass(frozen=True)
+class MPCSolution:
+    """Result of one :meth:`LinearMPC.solve`.
+
+    Attributes
+    ----------
+    u : ndarray (N, n_u)
+        Planned inputs; ``u[0]`` is the command, projected exactly onto its box and rate
+        bounds.
+    x : ndarray (N + 1, n_x)
+        Predicted states, ``x[0]`` the measurement (angles on the reference's branch).
+    status : int
+        A :class:`~flatmpc.controller.SolverStatus` code.
+    solve_s : float
+        Wall time of the whole call (bound updates, matrix update if any, solve) [s].
+    iterations : int
+        OSQP iterations (0 for a fallback without a solve).
+    osqp_status : str
+        OSQP's status text.
+    """
+
+    u: np.ndarray
+    x: np.ndarray
+    status: int
+    solve_s: float
+    iterations: int = 0
+    osqp_status: str = ""
+
+    @property
+    def command(self) -> np.ndarray:
+        """``u[0]``, the input to apply."""
+        return self.u[0]
+
+
+class LinearMPC:
+    """Sparse OSQP linear MPC with a time-varying affine model (see the module notes).
+
+    Parameters
+    ----------
+    n_x, n_u : int
+        State and input dimensions.
+    horizon : int
+        ``N`` >= 1 prediction stages.
+    Q : array_like (n_x,)
+        Diagonal state weights (>= 0) of stages 1..N−1.
+    R : array_like (n_u,)
+        Diagonal input weights (> 0).
+    u_min, u_max : array_like (n_u,)
+        Input box (finite, ``u_min <= u_max``).
+    P : array_like (n_x, n_x), optional
+        Terminal weight on ``δx_N`` (symmetric PSD); default ``diag(Q)``. It can be
+        changed per call (``solve(..., P=...)``); its structure is a dense block.
+    du_first : array_like (n_u,), optional
+        Largest ``|u_0 − u_prev|`` per input (``inf`` = none). Default none.
+    du_stage : array_like (n_u,), optional
+        Largest ``|u_k − u_{k−1}|``, ``k >= 1``, per input (``inf`` = none). Default none.
+    x_min, x_max : array_like (n_x,), optional
+        Soft state box (``±inf`` where none); default none.
+    slack_weight : float, optional
+        L1 penalty ``ρ`` per unit of state-box violation (cost units); default
+        ``1e3 · max(Q, R)``.
+    slack_quad : float
+        Quadratic penalty ``ρ₂`` on the slacks, relative to ``max(Q, R)`` (keeps the QP
+        strictly convex).
+    angle_states : sequence of int
+        States that are angles: their errors are wrapped to (−π, π] (the measurement is
+        moved by ``2πk`` to the branch of ``x_ref[0]``; the model must be given on that
+        branch). Do not put box constraints on them.
+    steps_per_stage : float
+        Calls to :meth:`solve` per prediction stage (``dt_pred / Te``); used by the
+        fallback to shift the last plan in time.
+    osqp_settings : dict, optional
+        Overrides of :data:`DEFAULT_OSQP`.
+
+    Notes
+    -----
+    To add an input with its own bounds and cost but no rate limit (e.g. a path-following
+    speed factor α), build with ``n_u + 1`` inputs, ``du_first``/``du_stage`` ``inf`` for
+    it, and pass its column in ``B`` and its reference value in ``u_ref``.
+    """
+
+    def __init__(self, n_x: int, n_u: int, horizon: int, Q: Any, R: Any, u_min: Any, u_max: Any,
+                 *, P: Any = None, du_first: Any = None, du_stage: Any = None,
+                 x_min: Any = None, x_max: Any = None, slack_weight: float | None = None,
+                 slack_quad: float = 1.0, angle_states: tuple[int, ...] = (),
+                 steps_per_stage: float = 1.0, osqp_settings: dict[str, Any] | None = None) -> None:
+        for name, v, lo in (("n_x", n_x, 1), ("n_u", n_u, 1), ("horizon", horizon, 1)):
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
+                raise ScenarioError(f"{name}: expected an integer >= {lo}, got {v!r}")
+        nx, nu, N = int(n_x), int(n_u), int(horizon)
+        self.n_x, self.n_u, self.N = nx, nu, N
+        self.Q = _vecarg("Q", Q, nx, lo=0.0)
+        self.R = _vecarg("R", R, nu)
+        if np.any(self.R <= 0):
+            raise ScenarioError(f"R: expected weights > 0 (positive definite), got {self.R.tolist()}")
+        self.u_min = _vecarg("u_min", u_min, nu)
+        self.u_max = _vecarg("u_max", u_max, nu)
+        if np.any(self.u_min > self.u_max):
+            raise ScenarioError(f"u_min, u_max: expected u_min <= u_max, got {self.u_min.tolist()}, "
+                                f"{self.u_max.tolist()}")
+        self.du_first = _vecarg("du_first", du_first, nu, allow_inf=True, default=np.inf, lo=0.0)
+        self.du_stage = _vecarg("du_stage", du_stage, nu, allow_inf=True, default=np.inf, lo=0.0)
+        self.x_min = _vecarg("x_min", x_min, nx, allow_inf=True, default=-np.inf)
+        self.x_max = _vecarg("x_max", x_max, nx, allow_inf=True, default=np.inf)
+        if np.any(self.x_min > self.x_max):
+            raise ScenarioError("x_min, x_max: expected x_min <= x_max")
+        wmax = max(float(self.Q.max()), float(self.R.max()))
+        slack_weight = 1e3 * wmax if slack_weight is None else slack_weight
+        for name, v in (("slack_weight", slack_weight), ("slack_quad", slack_quad),
+                        ("steps_per_stage", steps_per_stage)):
+            if not np.isfinite(v) or v <= 0:
+                raise ScenarioError(f"{name}: expected a finite number > 0, got {v!r}")
+        self.angle_states = tuple(int(i) for i in angle_states)
+        if any(i < 0 or i >= nx for i in self.angle_states):
+            raise ScenarioError(f"angle_states: expected indices in [0, {nx}), got {angle_states!r}")
+        self.steps_per_stage = float(steps_per_stage)
+        self._ang = np.array(self.angle_states, int)
+        self._rate_idx = np.flatnonzero(np.isfinite(self.du_stage))
+        self._soft_idx = np.flatnonzero(np.isfinite(self.x_min) | np.isfinite(self.x_max))
+        P0 = np.diag(self.Q) if P is None else self._check_P(P)
+        self._scale = 1.0 / max(float(self.Q.max()), float(self.R.max()))
+        self._slack_w = float(slack_weight)
+        self._slack_q = float(slack_quad) * wmax
+        settings = dict(DEFAULT_OSQP)
+        settings.update(osqp_settings or {})
+        self._settings = settings
+        self._build(P0)
+        self.failures = 0
+        self.status_counts: dict[int, int] = {}
+        self.reset()
+
+    # --- structure ---------------------------------------------------------------------------
+    def _check_P(self, P: Any) -> np.ndarray:
+        Pm = np.asarray(P, float)
+        if Pm.shape != (self.n_x, self.n_x) or not np.all(np.isfinite(Pm)):
+            raise ScenarioError(f"P: expected a finite ({self.n_x}, {self.n_x}) matrix, got shape {Pm.shape}")
+        if not np.allclose(Pm, Pm.T, rtol=1e-9, atol=1e-12 * max(1.0, float(np.abs(Pm).max()))):
+            raise ScenarioError("P: expected a symmetric matrix")
+        return 0.5 * (Pm + Pm.T)
+
+    def _build(self, P0: np.ndarray) -> None:
+        nx, nu, N = self.n_x, self.n_u, self.N
+        nr, ns = self._rate_idx.size, self._soft_idx.size
+        ox, ou, os_ = 0, N * nx, N * nx + N * nu          # variable offsets
+        nvar = os_ + N * ns
+        self.n_var = nvar
+        # ---- cost (upper triangle) ----------------------------------------------------
+        pr: list[np.ndarray] = []
+        pc: list[np.ndarray] = []
+        pv: list[np.ndarray] = []
+        idx = np.arange(N - 1)
+        for i in range(nx):      # stages 1..N−1, diagonal Q
+            col = ox + idx * nx + i
+            pr.append(col)
+            pc.append(col)
+            pv.append(np.full(N - 1, 2.0 * self.Q[i]))
+        iu, ju = np.triu_indices(nx)
+        base = ox + (N - 1) * nx
+        self._p_term_rows, self._p_term_cols = base + iu, base + ju
+        pr.append(base + iu)
+        pc.append(base + ju)
+        pv.append(np.full(iu.size, np.nan))      # placeholder, set below
+        for i in range(nu):
+            col = ou + np.arange(N) * nu + i
+            pr.append(col)
+            pc.append(col)
+            pv.append(np.full(N, 2.0 * self.R[i]))
+        if ns:
+            col = os_ + np.arange(N * ns)
+            pr.append(col)
+            pc.append(col)
+            pv.append(np.full(N * ns, 2.0 * self._slack_q))
+        rows = np.concatenate(pr)
+        cols = np.concatenate(pc)
+        labels = np.arange(1, rows.size + 1, dtype=float)
+        Pcsc = sp.coo_matrix((labels, (rows, cols)), shape=(nvar, nvar)).tocsc()
+        Pcsc.sort_indices()
+        perm = np.empty(rows.size, int)
+        perm[Pcsc.data.astype(int) - 1] = np.arange(rows.size)
+        vals = np.concatenate(pv)
+        n_before = sum(a.size for a in pv[:nx])
+        self._p_term_pos = perm[n_before:n_before + iu.size]
+        self._p_term_iu, self._p_term_ju = iu, ju
+        self._Px = np.empty(rows.size)
+        self._Px[perm] = vals
+        self._Px[self._p_term_pos] = 2.0 * P0[iu, ju]
+        self._Px *= self._scale
+        self._P_term = P0.copy()
+        Pcsc.data = self._Px.copy()
+        q = np.zeros(nvar)
+        if ns:
+            q[os_:] = self._slack_w * self._scale
+        # ---- constraints --------------------------------------------------------------
+        ar: list[np.ndarray] = []
+        ac: list[np.ndarray] = []
+        av: list[np.ndarray] = []
+        r = 0
+        # dynamics rows r .. r+N·nx: +I on δx_{k+1}, −A_k on δx_k (k ≥ 1), −B_k on δu_k
+        k = np.arange(N)
+        ii = np.arange(nx)
+        ar.append((r + k[:, None] * nx + ii[None, :]).ravel())
+        ac.append((ox + k[:, None] * nx + ii[None, :]).ravel())
+        av.append(np.ones(N * nx))
+        n_fixed = N * nx
+        kk, i_, j_ = np.meshgrid(np.arange(1, N), np.arange(nx), np.arange(nx), indexing="ij")
+        rows_A = (r + kk * nx + i_).ravel()
+        cols_A = (ox + (kk - 1) * nx + j_).ravel()
+        kb, ib, jb = np.meshgrid(np.arange(N), np.arange(nx), np.arange(nu), indexing="ij")
+        rows_B = (r + kb * nx + ib).ravel()
+        cols_B = (ou + kb * nu + jb).ravel()
+        ar += [rows_A, rows_B]
+        ac += [cols_A, cols_B]
+        av += [np.zeros(rows_A.size), np.zeros(rows_B.size)]
+        self._r_dyn = slice(r, r + N * nx)
+        r += N * nx
+        # input box rows
+        ar.append(r + np.arange(N * nu))
+        ac.append(ou + np.arange(N * nu))
+        av.append(np.ones(N * nu))
+        self._r_box = slice(r, r + N * nu)
+        r += N * nu
+        # rate rows (k = 1..N−1, inputs with finite du_stage): δu_k − δu_{k−1}
+        if nr and N > 1:
+            kr, jr = np.meshgrid(np.arange(1, N), self._rate_idx, indexing="ij")
+            rr = r + ((kr - 1) * nr + np.arange(nr)[None, :]).ravel()
+            ar += [rr, rr]
+            ac += [(ou + kr * nu + jr).ravel(), (ou + (kr - 1) * nu + jr).ravel()]
+            av += [np.ones(rr.size), -np.ones(rr.size)]
+            self._r_rate = slice(r, r + (N - 1) * nr)
+            r += (N - 1) * nr
+        else:
+            self._r_rate = slice(r, r)
+        # soft state rows: δx − s ≤ ·, δx + s ≥ ·, s ≥ 0
+        if ns:
+            ks, js = np.meshgrid(np.arange(N), np.arange(ns), indexing="ij")
+            xs_col = (ox + ks * nx + self._soft_idx[js]).ravel()
+            s_col = (os_ + ks * ns + js).ravel()
+            m = N * ns
+            for sign in (-1.0, 1.0):
+                rr = r + np.arange(m)
+                ar += [rr, rr]
+                ac += [xs_col, s_col]
+                av += [np.ones(m), np.full(m, sign)]
+                r += m
+            ar.append(r + np.arange(m))
+            ac.append(s_col)
+            av.append(np.ones(m))
+            self._r_up = slice(r - 2 * m, r - m)
+            self._r_lo = slice(r - m, r)
+            self._r_pos = slice(r, r + m)
+            r += m
+        self.n_con = r
+        rows = np.concatenate(ar)
+        cols = np.concatenate(ac)
+        labels = np.arange(1, rows.size + 1, dtype=float)
+        Acsc = sp.coo_matrix((labels, (rows, cols)), shape=(r, nvar)).tocsc()
+        Acsc.sort_indices()
+        perm = np.empty(rows.size, int)
+        perm[Acsc.data.astype(int) - 1] = np.arange(rows.size)
+        self._Ax = np.empty(rows.size)
+        self._Ax[perm] = np.concatenate(av)
+        self._posA = perm[n_fixed:n_fixed + rows_A.size].reshape(max(N - 1, 0), nx, nx)
+        self._posB = perm[n_fixed + rows_A.size:n_fixed + rows_A.size + rows_B.size].reshape(N, nx, nu)
+        Acsc.data = self._Ax.copy()
+        self._l = np.zeros(r)
+        self._u = np.zeros(r)
+        if ns:
+            self._l[self._r_up] = -np.inf
+            self._u[self._r_lo] = np.inf
+            self._l[self._r_pos] = 0.0
+            self._u[self._r_pos] = np.inf
+        self._solver = osqp.OSQP()
+        try:
+            self._solver.setup(Pcsc, q, Acsc, np.maximum(self._l, -1e30), np.minimum(self._u, 1e30),
+                               **self._settings)
+        except (ValueError, TypeError, osqp.OSQPException) as e:
+            raise SolverError(f"OSQP setup failed: {e}") from None
+        # per-step work buffers (no allocation of matrices in the hot path)
+        self._A = np.full((N, nx, nx), np.nan)
+        self._B = np.full((N, nx, nu), np.nan)
+        self._c = np.empty((N, nx))
+        self._d = np.zeros((N, nx))
+        self._tmp = np.empty((N, nx, 1))
+        self._negA = np.empty((max(N - 1, 0), nx, nx))
+        self._negB = np.empty((N, nx, nu))
+
+    # --- state -------------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Forget the previous plan and warm start (start of a run)."""
+        self._plan: np.ndarray | None = None
+        self._since = 0
+        self._solver.warm_start(x=np.zeros(self.n_var), y=np.zeros(self.n_con))
+
+    def _count(self, status: int) -> None:
+        self.status_counts[status] = self.status_counts.get(status, 0) + 1
+
+    # --- the step ----------------------------------------------------------------------------
+    def stage0_bounds(self, u_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds of the command ``u_0``: the box intersected with ``u_prev ± du_first``."""
+        up = np.minimum(np.maximum(u_prev, self.u_min), self.u_max)
+        return (np.maximum(self.u_min, up - self.du_first), np.minimum(self.u_max, up + self.du_first))
+
+    def solve(self, x0: np.ndarray, u_prev: np.ndarray, A: np.ndarray, B: np.ndarray,
+              d: np.ndarray, x_ref: np.ndarray, u_ref: np.ndarray, P: np.ndarray | None = None,
+              model_changed: bool | None = None) -> MPCSolution:
+        """Solve the QP for one control step.
+
+        Parameters
+        ----------
+        x0 : ndarray (n_x,)
+            Measured state.
+        u_prev : ndarray (n_u,)
+            Previously applied input (reference of the rate limit on ``u_0``).
+        A : ndarray (N, n_x, n_x)
+        B : ndarray (N, n_x, n_u)
+        d : ndarray (N, n_x)
+            Stage models ``x_{k+1} = A_k x_k + B_k u_k + d_k``.
+        x_ref : ndarray (N + 1, n_x)
+            State reference, ``x_ref[0]`` at the current time.
+        u_ref : ndarray (N, n_u)
+            Input reference.
+        P : ndarray (n_x, n_x), optional
+            New terminal weight (matrix values updated only if it differs).
+        model_changed : bool, optional
+            Whether ``A`` or ``B`` differ from the previous call; ``None`` compares them.
+
+        Returns
+        -------
+        MPCSolution
+        """
+        t_start = time.perf_counter()
+        N, nx, nu = self.N, self.n_x, self.n_u
+        # --- matrices (only when something changed) ---------------------------------------
+        if model_changed is None:
+            model_changed = not (np.array_equal(A, self._A) and np.array_equal(B, self._B))
+        upd: dict[str, np.ndarray] = {}
+        if model_changed:
+            self._A[...] = A
+            self._B[...] = B
+            if N > 1:
+                np.negative(A[1:], out=self._negA)
+                self._Ax[self._posA] = self._negA
+            np.negative(B, out=self._negB)
+            self._Ax[self._posB] = self._negB
+            upd["Ax"] = self._Ax
+        if P is not None and not np.array_equal(P, self._P_term):
+            self._P_term = self._check_P(P)
+            self._Px[self._p_term_pos] = (2.0 * self._scale) * self._P_term[self._p_term_iu, self._p_term_ju]
+            upd["Px"] = self._Px
+        # --- vectors --------------------------------------------------------------------
+        dx0 = x0 - x_ref[0]
+        if self._ang.size:
+            dx0[self._ang] = _wrap(dx0[self._ang])
+        c = self._c
+        np.matmul(self._A, x_ref[:-1, :, None], out=self._tmp)
+        c[...] = self._tmp[:, :, 0]
+        np.matmul(self._B, u_ref[:, :, None], out=self._tmp)
+        c += self._tmp[:, :, 0]
+        self._d[...] = d
+        c += d
+        c -= x_ref[1:]
+        c[0] += self._A[0] @ dx0
+        l, u = self._l, self._u
+        l[self._r_dyn] = c.ravel()
+        u[self._r_dyn] = l[self._r_dyn]
+        lb = l[self._r_box].reshape(N, nu)
+        ub = u[self._r_box].reshape(N, nu)
+        np.subtract(self.u_min, u_ref, out=lb)
+        np.subtract(self.u_max, u_ref, out=ub)
+        lo0, hi0 = self.stage0_bounds(u_prev)
+        lb[0] = lo0 - u_ref[0]
+        ub[0] = hi0 - u_ref[0]
+        if self._r_rate.stop > self._r_rate.start:
+            dur = (u_ref[1:] - u_ref[:-1])[:, self._rate_idx]
+            ds = self.du_stage[self._rate_idx]
+            l[self._r_rate] = (-ds - dur).ravel()
+            u[self._r_rate] = (ds - dur).ravel()
+        if self._soft_idx.size:
+            xr = x_ref[1:, self._soft_idx]
+            u[self._r_up] = (self.x_max[self._soft_idx] - xr).ravel()
+            l[self._r_lo] = (self.x_min[self._soft_idx] - xr).ravel()
+        upd["l"] = l
+        upd["u"] = u
+        self._solver.update(**upd)
+        res = self._solver.solve(raise_error=False)
+        st = res.info.status_val
+        sol = res.x
+        if st in _OK and sol is not None and np.all(np.isfinite(sol[: N * (nx + nu)])):
+            dX = sol[: N * nx].reshape(N, nx)
+            dU = sol[N * nx: N * (nx + nu)].reshape(N, nu)
+            xs = np.empty((N + 1, nx))
+            xs[0] = x_ref[0] + dx0
+            np.add(x_ref[1:], dX, out=xs[1:])
+            us = u_ref + dU
+            np.clip(us[0], lo0, hi0, out=us[0])
+            status = SolverStatus.OK if st == osqp.SolverStatus.OSQP_SOLVED else SolverStatus.INACCURATE
+            self._plan = us.copy()
+            self._since = 0
+            out = MPCSolution(us, xs, status, time.perf_counter() - t_start, int(res.info.iter),
+                              str(res.info.status))
+        else:
+            out = self._fallback(x_ref[0] + dx0, lo0, hi0, u_ref, t_start, res)
+        self._count(out.status)
+        return out
+
+    def _fallback(self, x0: np.ndarray, lo0: np.ndarray, hi0: np.ndarray, u_ref: np.ndarray,
+                  t_start: float, res: Any) -> MPCSolution:
+        N = self.N
+        self.failures += 1
+        self._since += 1
+        i = int(self._since / self.steps_per_stage + 1e-9)
+        if self._plan is not None and i < N:
+            us = np.concatenate([self._plan[i:], np.repeat(self._plan[-1:], i, axis=0)])
+            status = SolverStatus.FALLBACK_SHIFT
+        else:
+            us = np.array(u_ref, float, copy=True)
+            status = SolverStatus.FALLBACK_REF
+        us = np.clip(us, self.u_min, self.u_max)
+        us[0] = np.clip(us[0], lo0, hi0)
+        xs = np.empty((N + 1, self.n_x))
+        xs[0] = x0
+        for k in range(N):      # rare path: predicted states of the fallback inputs
+            xs[k + 1] = self._A[k] @ xs[k] + self._B[k] @ us[k] + self._d[k]
+        # the warm start of a failed solve is not trusted
+        self._solver.warm_start(x=np.zeros(self.n_var), y=np.zeros(self.n_con))
+        info = getattr(res, "info", None)
+        return MPCSolution(us, xs, status, time.perf_counter() - t_start,
+                           int(getattr(info, "iter", 0)), str(getattr(info, "status", "failed")))
+
+
+# --------------------------------------------------------------------------- reference
+class ReferenceSampler:
+    """Flat flags of a trajectory tabulated on a uniform grid, for fast reference look-ups.
+
+    The flags ``z, ż, z̈`` are tabulated once at spacing ``h`` over ``[t0, tf + extra]``;
+    past ``tf`` the reference continues in a straight line at the final velocity (so a
+    horizon that runs over the end still sees a flyable reference), before ``t0`` it is
+    held at the start. :meth:`reference` interpolates the flags linearly (error
+    ``≈ h² |z⁽³⁾| / 8``) and applies the wind-aware flat maps
+    (:func:`~flatmpc.linearize.air_relative_reference`).
+
+    Parameters
+    ----------
+    trajectory : Trajectory
+    h : float
+        Grid spacing [s], > 0.
+    extra : float
+        Time tabulated past the end [s], >= 0.
+    """
+
+    def __init__(self, trajectory: Trajectory, h: float, extra: float = 0.0) -> None:
+        if not np.isfinite(h) or h <= 0:
+            raise ScenarioError(f"h: expected a finite grid spacing > 0 s, got {h!r}")
+        if not np.isfinite(extra) or extra < 0:
+            raise ScenarioError(f"extra: expected a finite time >= 0 s, got {extra!r}")
+        self.trajectory = trajectory
+        self.system = trajectory.system
+        self.h = float(h)
+        self.t0 = trajectory.t0
+        n = int(np.ceil((trajectory.tf + extra - self.t0) / self.h)) + 2
+        tg = self.t0 + self.h * np.arange(n)
+        q = self.system.q
+        inside = np.minimum(tg, trajectory.tf)
+        fl = trajectory.flags(inside, q)
+        past = tg > trajectory.tf
+        if np.any(past):
+            dt = (tg[past] - trajectory.tf)[:, None]
+            fl[0, past] = fl[0, past] + dt * fl[1, past]
+            fl[2:, past] = 0.0
+        self._flags = fl
+        xs = trajectory.state(inside)
+        self._branch = xs
+        self.n = n
+
+    def flags(self, t: np.ndarray) -> np.ndarray:
+        """Interpolated flags ``(q + 1, m, n_z)`` at times ``t (m,)``."""
+        s = (np.asarray(t, float) - self.t0) / self.h
+        i = np.clip(np.floor(s).astype(int), 0, self.n - 2)
+        w = np.clip(s - i, 0.0, 1.0)[None, :, None]
+        f = self._flags
+        return f[:, i] * (1.0 - w) + f[:, i + 1] * w
+
+    def reference(self, t: np.ndarray, wind: np.ndarray | None = None,
+                  rate: np.ndarray | None = None,
+                  rate_slope: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``(x_ref (m, n_x), u_ref (m, n_u))`` at virtual times ``t (m,)`` under ``wind``.
+
+        Parameters
+        ----------
+        t : ndarray (m,)
+            Virtual times ``τ`` of the reference.
+        wind : ndarray (2,), optional
+            Steady wind for the wind-aware maps.
+        rate, rate_slope : ndarray (m,), optional
+            For a re-timed reference ``z(τ(t))``: ``σ = dτ/dt`` and ``dσ/dτ`` at each
+            ``τ``; the flags become ``ż σ`` and ``z̈ σ² + ż σ dσ/dτ`` (needs ``q <= 2``).
+        """
+        t = np.asarray(t, float)
+        s = (t - self.t0) / self.h
+        i = np.clip(np.rint(s).astype(int), 0, self.n - 1)
+        fl = self.flags(t)
+        if rate is not None:
+            fl = retime_flags(fl, rate, rate_slope)
+        return air_relative_reference(self.system, fl, wind, self._branch[i])
+
+
+def retime_flags(flags: np.ndarray, rate: np.ndarray, rate_slope: np.ndarray | None) -> np.ndarray:
+    """Flags of ``z(τ(t))`` from those of ``z(τ)``, ``σ = dτ/dt``, ``σ' = dσ/dτ`` (orders <= 2)."""
+    if flags.shape[0] > 3:
+        raise ScenarioError(f"flags: re-timing supports derivatives up to order 2, got {flags.shape[0] - 1}")
+    out = flags.copy()
+    sg = np.asarray(rate, float)[:, None]
+    out[1] = flags[1] * sg
+    if flags.shape[0] > 2:
+        sl = 0.0 if rate_slope is None else np.asarray(rate_slope, float)[:, None]
+        out[2] = flags[2] * sg * sg + flags[1] * sg * sl
+    return out
+
+
+class WindTiming:
+    """Wind-feasible re-timing of the reference: the same path, flown at ``dτ/dt = σ(τ) <= 1``.
+
+    Under a wind ``w`` the air-relative speed needed to fly the reference's ground velocity
+    ``ż`` is ``|ż − w|``, which can exceed the airspeed limit (the paper reference flies
+    at 24–25 m/s; 5 m/s from the east needs up to 29.5 m/s). With ``θ = ż/|ż|`` the
+    largest ground speed along ``θ`` at airspeed ``V`` is
+    ``g(V) = θ·w + sqrt((θ·w)² − |w|² + V²)``; the target rate is
+    ``clip(1, g(v_min(1+m))/|ż|, g(v_max(1−m))/|ż|)`` (slow down only where needed, speed
+    up only where the airspeed would fall below its minimum), and σ is the largest
+    function below the target whose slope is at most ``share · a_max / max|ż|`` per second
+    (``a_max`` the airspeed-rate limit), computed in closed form with two
+    ``minimum.accumulate`` passes. ``t(τ) = ∫ dτ/σ`` is tabulated for the horizon.
+    Without wind (and a feasible reference) ``σ ≡ 1``: the nominal timing.
+
+    Parameters
+    ----------
+    sampler : ReferenceSampler
+        Grid of the reference (σ is tabulated on it).
+    limits : Limits
+    margin : float
+        Fraction ``m`` of the airspeed range kept in reserve, in [0, 0.5).
+    share : float
+        Fraction of the airspeed-rate limit given to the re-timing, in (0, 1].
+    """
+
+    def __init__(self, sampler: ReferenceSampler, limits: Limits, margin: float = 0.02,
+                 share: float = 0.5) -> None:
+        if not 0 <= margin < 0.5:
+            raise ScenarioError(f"margin: expected a fraction in [0, 0.5), got {margin!r}")
+        if not 0 < share <= 1:
+            raise ScenarioError(f"share: expected a fraction in (0, 1], got {share!r}")
+        self.sampler = sampler
+        self.limits = limits
+        self.margin = float(margin)
+        self.share = float(share)
+        fl = sampler._flags
+        self._tau = sampler.t0 + sampler.h * np.arange(sampler.n)
+        sp = np.hypot(fl[1, :, 0], fl[1, :, 1])
+        self._speed = np.maximum(sp, 1e-6)
+        self._dir = fl[1] / self._speed[:, None]
+        self.update(np.zeros(WIND_DIM))
+
+    def update(self, wind: np.ndarray) -> None:
+        """Recompute σ(τ), dσ/dτ and t(τ) for a new wind (vectorised)."""
+        w = np.asarray(wind, float)
+        self.wind = w.copy()
+        h = self.sampler.h
+        tw = self._dir @ w
+        ww = float(w @ w)
+
+        def ground(V: float) -> np.ndarray:
+            return tw + np.sqrt(np.maximum(tw * tw - ww + V * V, 0.0))
+
+        lim = self.limits
+        hi = ground(lim.airspeed_max * (1.0 - self.margin)) / self._speed
+        lo = ground(lim.airspeed_min * (1.0 + self.margin)) / self._speed
+        target = np.minimum(np.maximum(1.0, lo), hi)
+        step = self.share * lim.airspeed_rate / float(self._speed.max()) * h
+        i = np.arange(target.size) * step
+        fwd = i + np.minimum.accumulate(target - i)
+        bwd = -i + np.minimum.accumulate((target + i)[::-1])[::-1]
+        sig = np.minimum(fwd, bwd)
+        self.sigma = sig
+        self.sigma_slope = np.gradient(sig, h)
+        self._t = np.concatenate([[0.0], np.cumsum(h * 0.5 * (1.0 / sig[1:] + 1.0 / sig[:-1]))])
+
+    def rate(self, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(σ, dσ/dτ)`` at virtual times ``tau``."""
+        return (np.interp(tau, self._tau, self.sigma), np.interp(tau, self._tau, self.sigma_slope))
+
+    def advance(self, tau: float, dt: np.ndarray | float) -> np.ndarray:
+        """Virtual time(s) reached ``dt`` (real time) after ``tau``."""
+        t = np.interp(tau, self._tau, self._t)
+        return np.interp(t + np.asarray(dt, float), self._t, self._tau)
+
+
+class WindEstimator:
+    """Steady-wind estimate from consecutive measurements (ground minus air velocity).
+
+    With ``p`` the horizontal position, ``ψ`` the heading and ``v_a`` the airspeed of two
+    measurements ``Te`` apart, the raw estimate is::
+
+        ŵ_raw = (p_k − p_{k−1}) / Te − v̄_a (cos ψ̄, sin ψ̄),   ψ̄, v̄_a: means of the two
+
+    (exact to ``O((ψ̇ Te)²)`` for the 3-DOF plant under a zero-order hold), filtered by a
+    first-order low pass of time constant ``time_constant``; the filter starts at the
+    first raw estimate.
+
+    Parameters
+    ----------
+    time_constant : float
+        Filter time constant [s], > 0.
+    """
+
+    def __init__(self, time_constant: float = 2.0) -> None:
+        if not np.isfinite(time_constant) or time_constant <= 0:
+            raise ScenarioError(f"time_constant: expected a finite number > 0 s, got {time_constant!r}")
+        self.time_constant = float(time_constant)
+        self.estimate = np.zeros(WIND_DIM)
+        self._y: np.ndarray | None = None
+        self._started = False
+
+    def reset(self, y0: np.ndarray, initial: np.ndarray | None = None) -> None:
+        """Start from measurement ``y0`` with an initial estimate (default zero)."""
+        self._y = np.array(y0, float)
+        self.estimate = np.zeros(WIND_DIM) if initial is None else np.array(initial, float)
+        self._started = initial is not None
+
+    def update(self, y: np.ndarray, dt: float) -> np.ndarray:
+        """Fold in measurement ``y`` taken ``dt`` after the previous one; returns the estimate."""
+        if self._y is None or dt <= 0:
+            self._y = np.array(y, float)
+            return self.estimate
+        yp = self._y
+        psi = 0.5 * (y[2] + yp[2])
+        va = 0.5 * (y[4] + yp[4])
+        raw = np.array([(y[0] - yp[0]) / dt - va * np.cos(psi), (y[1] - yp[1]) / dt - va * np.sin(psi)])
+        self._y[...] = y[: self._y.size]
+        if not np.all(np.isfinite(raw)):
+            return self.estimate
+        if not self._started:
+            self.estimate = raw
+            self._started = True
+        else:
+            a = min(1.0, dt / self.time_constant)
+            self.estimate = self.estimate + a * (raw - self.estimate)
+        return self.estimate
+
+
+# --------------------------------------------------------------------------- tracking
+class TrackingMPC(Controller):
+    """Trajectory-tracking MPC (8.18)–(8.19) of the 3-DOF UAV along a flat reference.
+
+    At time ``t`` the reference is sampled at ``t + k·dt_pred`` (``k = 0..N``), wind-aware
+    when ``settings.wind_reference``; the model of every stage is the affine model of a
+    Voronoi cell of the :class:`LinearizationTable` (built with step ``dt_pred``): the cell
+    of the measured ``(x, u_prev)`` for all stages (``model = "single"``, the chapter) or,
+    for stage ``k >= 1``, the cell of the stage's own reference point
+    (``"time-varying"``). With ``settings.wind_model`` the wind terms of (8.35) enter the
+    affine terms. The terminal weight is the DARE solution of the last stage's cell
+    (``terminal = "riccati"``) or zero (``"none"``, the literal (8.18)). The rate limit
+    holds between consecutive commands (``|Δu| <= rate·Te``) and, within the plan,
+    between stages (``rate·dt_pred``).
+
+    Parameters
+    ----------
+    trajectory : Trajectory
+        Reference (3-DOF UAV flat system).
+    limits : Limits
+        Input boxes and rate limits.
+    settings : ControllerSettings
+        Tuning (Te, horizon, Q, R, prediction_dt, terminal, wind_model, wind_reference,
+        n_lin, model, discretization).
+    wind : Wind, optional
+        The wind, when known (e.g. in simulation); default: estimated by a
+        :class:`WindEstimator` from the measurements.
+    wind_filter_s : float
+        Time constant of the wind estimator [s].
+    wind_tol : float
+        The linearization table is rebuilt along the wind-aware reference when the wind
+        used for the reference moves more than this from the table's [m/s].
+    osqp_settings : dict, optional
+        Overrides of :data:`DEFAULT_OSQP`.
+
+    Attributes
+    ----------
+    table : LinearizationTable
+    mpc : LinearMPC
+    wind_estimate : ndarray (2,)
+        Wind used at the last step.
+    last_solution : MPCSolution or None
+    info : StepInfo
+    """
+
+    name = "tracking"
+
+    def __init__(self, trajectory: Trajectory, limits: Limits | None = None,
+                 settings: ControllerSettings | None = None, *, wind: Wind | None = None,
+                 wind_filter_s: float = 2.0, wind_tol: float = 0.2,
+                 osqp_settings: dict[str, Any] | None = None) -> None:
+        self.trajectory = trajectory
+        self.limits = limits = Limits() if limits is None else limits
+        self.settings = s = ControllerSettings() if settings is None else settings
+        sys_ = trajectory.system
+        if (sys_.n_x, sys_.n_u) != (3, 2):
+            raise ScenarioError(f"trajectory.system: TrackingMPC needs the 3-state, 2-input UAV "
+                                f"model, got n_x={sys_.n_x}, n_u={sys_.n_u}")
+        self.Te = float(s.Te)
+        self.dt = float(s.dt_pred)
+        self.N = N = int(s.horizon)
+        self.Q = np.asarray(s.Q, float)
+        self.R = np.asarray(s.R, float)
+        self.table = LinearizationTable(trajectory, s.n_lin, self.dt, s.discretization)
+        self.sampler = ReferenceSampler(trajectory, min(self.Te, self.dt, 0.05),
+                                        extra=N * self.dt + 60.0)
+        rate = np.asarray(limits.du_max, float)
+        self.mpc = LinearMPC(3, 2, N, self.Q, self.R, limits.u_min, limits.u_max,
+                             P=None if s.terminal == "riccati" else np.zeros((3, 3)),
+                             du_first=rate * self.Te, du_stage=rate * self.dt,
+                             angle_states=sys_.angle_states, steps_per_stage=self.dt / self.Te,
+                             osqp_settings=osqp_settings)
+        self._known_wind = None if wind is None else wind.vector
+        self._estimator = WindEstimator(wind_filter_s)
+        if not np.isfinite(wind_tol) or wind_tol < 0:
+            raise ScenarioError(f"wind_tol: expected a finite number >= 0 m/s, got {wind_tol!r}")
+        self.wind_tol = float(wind_tol)
+        self._offsets = self.dt * np.arange(N + 1)
+        self.timing = (WindTiming(self.sampler, limits)
+                       if s.timing == "wind-feasible" and s.wind_reference else None)
+        self._tau = trajectory.t0
+        self._u_prev = np.array([limits.u_min[0], 0.0])
+        self._zero_w = np.zeros(WIND_DIM)
+        self.wind_estimate = np.zeros(WIND_DIM)
+        self.last_solution: MPCSolution | None = None
+        self.info = StepInfo(horizon=N)
+        self.rebuilds = 0
+        self._cells: np.ndarray | None = None
+        self._P: np.ndarray | None = None
+        self._feat_x = np.empty((N, 3))
+        self._feat_u = np.empty((N, 2))
+
+    # --- Controller interface ------------------------------------------------------------
+    def reset(self, t0: float, y0: np.ndarray, u0: np.ndarray) -> None:
+        """Start a run at ``t0`` from measurement ``y0`` with applied input ``u0``."""
+        y0 = np.asarray(y0, float)
+        self._u_prev = np.clip(np.asarray(u0, float)[:2], self.limits.u_min, self.limits.u_max)
+        if self._known_wind is not None:
+            self._estimator.reset(y0, self._known_wind)
+        else:
+            self._estimator.reset(y0)
+        self.mpc.reset()
+        self._cells = None
+        self._tau = float(t0)
+        self._t_prev: float | None = float(t0)
+        self.last_solution = None
+        self.info = StepInfo(tau=float(t0), horizon=self.N)
+
+    def _wind(self, t: float, y: np.ndarray, dt: float) -> np.ndarray:
+        if self._known_wind is not None:
+            return self._known_wind
+        return self._estimator.update(y, dt)
+
+    def step(self, t: float, y: np.ndarray) -> np.ndarray:
+        """Command ``(v_a, Φ)`` for measurement ``y = (x, y, Ψ, h, v_a, Φ)`` at time ``t``."""
+        s = self.settings
+        dt = t - self._t_prev if self._t_prev is not None else 0.0
+        self._t_prev = t
+        w = self._wind(t, y, dt)
+        self.wind_estimate = w
+        w_ref = w if s.wind_reference else self._zero_w
+        w_mod = w if s.wind_model else self._zero_w
+        table = self.table
+        timing = self.timing
+        if timing is not None:
+            if np.max(np.abs(w_ref - timing.wind)) > self.wind_tol:
+                timing.update(w_ref)
+                table.rebuild(w_ref, retime_flags(table.flags_nominal, *timing.rate(table.times)))
+                self.rebuilds += 1
+                self._cells = None
+            tau = float(timing.advance(self._tau, dt)) if dt > 0 else self._tau
+            taus = timing.advance(tau, self._offsets)
+            taus[0] = tau
+            sg, sl = timing.rate(taus)
+            x_ref, u_ref = self.sampler.reference(taus, w_ref, sg, sl)
+        else:
+            if np.max(np.abs(w_ref - table.wind)) > self.wind_tol:
+                table.rebuild(w_ref)
+                self.rebuilds += 1
+                self._cells = None
+            tau = t
+            x_ref, u_ref = self.sampler.reference(t + self._offsets, w_ref)
+        self._tau = tau
+        x = y[:3]
+        N = self.N
+        fx, fu = self._feat_x, self._feat_u
+        fx[0] = x
+        fu[0] = self._u_prev
+        if s.model == "time-varying" and N > 1:
+            fx[1:] = x_ref[1:N]
+            fu[1:] = u_ref[1:N]
+            cells = table.select(fx, fu)
+        else:
+            cells = np.repeat(table.select(fx[:1], fu[:1]), N)
+        changed = self._cells is None or not np.array_equal(cells, self._cells)
+        if changed:
+            self._cells = cells
+            self._A = table.A[cells]
+            self._B = table.B[cells]
+            self._E = table.E[cells]
+            self._d0 = table.d[cells] + table.branch_shift(cells, x_ref[:N])
+            if s.terminal == "riccati":
+                self._P = table.terminal_costs(self.Q, self.R)[cells[-1]]
+        if s.affine == "reference":
+            # d_k so that A_k x_k^ref + B_k u_k^ref + d_k = f^d(x_k^ref, u_k^ref, w)
+            fd = discretize(self.trajectory.system, x_ref[:N], u_ref[:N], self.dt, s.discretization,
+                            w_mod if w_mod.any() else None)
+            d = fd - (self._A @ x_ref[:N, :, None])[:, :, 0] - (self._B @ u_ref[:N, :, None])[:, :, 0]
+        else:
+            d = self._d0 + self._E @ (w_mod - table.wind)
+        sol = self.mpc.solve(x, self._u_prev, self._A, self._B, d, x_ref, u_ref[:N],
+                             P=self._P if s.terminal == "riccati" else None, model_changed=changed)
+        u = sol.u[0].copy()
+        self._u_prev = u
+        self.last_solution = sol
+        self.info = StepInfo(tau=tau, cell=int(cells[0]), solve_s=sol.solve_s,
+                             status=sol.status, horizon=N)
+        return u

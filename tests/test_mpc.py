@@ -1,0 +1,299 @@
+"""The sparse OSQP MPC core and the tracking controller's building blocks."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import osqp
+import pytest
+from scipy.interpolate import make_interp_spline
+
+from flatmpc.controller import SolverStatus
+from flatmpc.errors import ScenarioError
+from flatmpc.limits import Limits
+from flatmpc.linearize import air_relative_reference
+from flatmpc.mpc import LinearMPC, ReferenceSampler, WindEstimator, WindTiming
+from flatmpc.plant import UAV3DOFPlant
+from flatmpc.trajectory import Trajectory
+from flatmpc.wind import Wind
+
+def sine_reference(duration: float = 60.0, v: float = 20.0, amp: float = 100.0,
+                   om: float = 0.1) -> Trajectory:
+    """Degree-5 spline through ``(v t, amp sin(om t))``: gentle turns both ways."""
+    t = np.linspace(0.0, duration, int(duration) + 1)
+    z = np.column_stack([v * t, amp * np.sin(om * t)])
+    bc0 = [(1, [v, amp * om]), (2, [0.0, 0.0])]
+    bc1 = [(1, [v, amp * om * np.cos(om * duration)]), (2, [0.0, -amp * om**2 * np.sin(om * duration)])]
+    return Trajectory(make_interp_spline(t, z, k=5, bc_type=(bc0, bc1)), altitude=100.0)
+
+
+TIGHT = {"eps_abs": 1e-10, "eps_rel": 1e-10, "polishing": True, "max_iter": 200000}
+LQ_TOL = 1e-6      # OSQP (tight) vs the dense KKT solution
+CON_TOL = 1e-4     # constraint residuals at the default tolerances
+
+
+def random_problem(rng, N=6, nx=3, nu=2):
+    A = np.eye(nx) + 0.1 * rng.normal(size=(N, nx, nx))
+    B = rng.normal(size=(N, nx, nu))
+    d = rng.normal(size=(N, nx))
+    xr = rng.normal(size=(N + 1, nx))
+    ur = rng.normal(size=(N, nu))
+    x0 = xr[0] + 0.3 * rng.normal(size=nx)
+    Q = rng.uniform(0.5, 5.0, nx)
+    R = rng.uniform(0.5, 5.0, nu)
+    M = rng.normal(size=(nx, nx))
+    P = M @ M.T + np.eye(nx)
+    return A, B, d, xr, ur, x0, Q, R, P
+
+
+def dense_lq(A, B, d, xr, ur, x0, Q, R, P):
+    """Equality-constrained QP solved through its KKT system (independent of the MPC)."""
+    N, nx, nu = B.shape
+    nz = N * nx + N * nu
+    H = np.zeros((nz, nz))
+    for k in range(N - 1):
+        H[k * nx:(k + 1) * nx, k * nx:(k + 1) * nx] = 2 * np.diag(Q)
+    H[(N - 1) * nx:N * nx, (N - 1) * nx:N * nx] = 2 * P
+    for k in range(N):
+        o = N * nx + k * nu
+        H[o:o + nu, o:o + nu] = 2 * np.diag(R)
+    zr = np.concatenate([xr[1:].ravel(), ur.ravel()])
+    g = -H @ zr
+    E = np.zeros((N * nx, nz))
+    e = np.zeros(N * nx)
+    for k in range(N):
+        E[k * nx:(k + 1) * nx, k * nx:(k + 1) * nx] = np.eye(nx)
+        E[k * nx:(k + 1) * nx, N * nx + k * nu:N * nx + (k + 1) * nu] = -B[k]
+        if k == 0:
+            e[:nx] = A[0] @ x0 + d[0]
+        else:
+            E[k * nx:(k + 1) * nx, (k - 1) * nx:k * nx] = -A[k]
+            e[k * nx:(k + 1) * nx] = d[k]
+    K = np.block([[H, E.T], [E, np.zeros((N * nx, N * nx))]])
+    sol = np.linalg.solve(K, np.concatenate([-g, e]))
+    return sol[:N * nx].reshape(N, nx), sol[N * nx:nz].reshape(N, nu)
+
+
+def test_without_active_constraints_equals_the_finite_horizon_lq_solution():
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        A, B, d, xr, ur, x0, Q, R, P = random_problem(rng)
+        mpc = LinearMPC(3, 2, 6, Q, R, [-1e3, -1e3], [1e3, 1e3], P=P, osqp_settings=TIGHT)
+        sol = mpc.solve(x0, ur[0], A, B, d, xr, ur)
+        X, U = dense_lq(A, B, d, xr, ur, x0, Q, R, P)
+        assert sol.status == SolverStatus.OK
+        np.testing.assert_allclose(sol.u, U, atol=LQ_TOL)
+        np.testing.assert_allclose(sol.x[1:], X, atol=LQ_TOL)
+        np.testing.assert_allclose(sol.x[0], x0, atol=0)
+
+
+def test_terminal_weight_update_and_default():
+    rng = np.random.default_rng(1)
+    A, B, d, xr, ur, x0, Q, R, P = random_problem(rng)
+    mpc = LinearMPC(3, 2, 6, Q, R, [-1e3] * 2, [1e3] * 2, osqp_settings=TIGHT)
+    X, U = dense_lq(A, B, d, xr, ur, x0, Q, R, np.diag(Q))
+    np.testing.assert_allclose(mpc.solve(x0, ur[0], A, B, d, xr, ur).u, U, atol=LQ_TOL)
+    X, U = dense_lq(A, B, d, xr, ur, x0, Q, R, P)
+    np.testing.assert_allclose(mpc.solve(x0, ur[0], A, B, d, xr, ur, P=P).u, U, atol=LQ_TOL)
+    # a new model is picked up (Ax update) without rebuilding
+    A2 = A + 0.05
+    X, U = dense_lq(A2, B, d, xr, ur, x0, Q, R, P)
+    np.testing.assert_allclose(mpc.solve(x0, ur[0], A2, B, d, xr, ur, P=P).u, U, atol=LQ_TOL)
+
+
+def _check_constraints(mpc, sol, x0, u_prev, A, B, d, tol=CON_TOL):
+    u, x = sol.u, sol.x
+    for k in range(mpc.N):
+        np.testing.assert_allclose(x[k + 1], A[k] @ x[k] + B[k] @ u[k] + d[k], atol=tol * 10)
+    assert np.all(u >= mpc.u_min - tol) and np.all(u <= mpc.u_max + tol)
+    lo, hi = mpc.stage0_bounds(u_prev)
+    assert np.all(u[0] >= lo) and np.all(u[0] <= hi)        # exact for the command
+    du = np.abs(np.diff(u, axis=0))
+    assert np.all(du <= mpc.du_stage + tol)
+
+
+def test_every_solution_satisfies_its_constraints():
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        A, B, d, xr, ur, x0, Q, R, P = random_problem(rng)
+        u_prev = rng.uniform(-0.5, 0.5, 2)
+        mpc = LinearMPC(3, 2, 6, Q, R, [-0.6, -0.4], [0.6, 0.4], P=P, du_first=[0.05, 0.02],
+                        du_stage=[0.2, 0.1])
+        sol = mpc.solve(x0, u_prev, A, B, d, xr, ur)
+        assert sol.status in (SolverStatus.OK, SolverStatus.INACCURATE)
+        _check_constraints(mpc, sol, x0, u_prev, A, B, d)
+
+
+def test_rate_limit_is_relative_to_the_clipped_previous_input_and_may_be_infinite():
+    rng = np.random.default_rng(3)
+    A, B, d, xr, ur, x0, Q, R, P = random_problem(rng)
+    mpc = LinearMPC(3, 2, 6, Q, R, [-1, -1], [1, 1], du_first=[np.inf, 0.01])
+    sol = mpc.solve(x0, np.array([5.0, 0.3]), A, B, d, xr, ur)   # u_prev outside the box
+    assert -1 <= sol.u[0, 0] <= 1
+    assert abs(sol.u[0, 1] - 0.3) <= 0.01 + 1e-15
+
+
+def test_soft_state_box_holds_when_possible_and_never_makes_the_qp_infeasible():
+    rng = np.random.default_rng(4)
+    A, B, d, xr, ur, x0, Q, R, P = random_problem(rng)
+    # feasible: a box the unconstrained optimum violates, reachable with the inputs
+    free = LinearMPC(3, 2, 6, Q, R, [-1e3] * 2, [1e3] * 2, P=P, osqp_settings=TIGHT)
+    s0 = free.solve(x0, ur[0], A, B, d, xr, ur)
+    xmax = np.array([np.inf, np.inf, np.max(s0.x[1:, 2]) - 0.2])
+    mpc = LinearMPC(3, 2, 6, Q, R, [-1e3] * 2, [1e3] * 2, P=P, x_max=xmax, osqp_settings=TIGHT)
+    s1 = mpc.solve(x0, ur[0], A, B, d, xr, ur)
+    assert s1.status == SolverStatus.OK
+    assert np.all(s1.x[1:, 2] <= xmax[2] + 1e-6)
+    # infeasible with the input box: still solved, violation minimised
+    mpc2 = LinearMPC(3, 2, 6, Q, R, [-1e-3] * 2, [1e-3] * 2, x_min=[-1e-3, -np.inf, -np.inf],
+                     x_max=[1e-3, np.inf, np.inf])
+    s2 = mpc2.solve(x0 + 10.0, np.zeros(2), A, B, d, xr, ur)
+    assert s2.status in (SolverStatus.OK, SolverStatus.INACCURATE)
+    assert np.all(np.isfinite(s2.u))
+
+
+def test_heading_error_is_wrapped():
+    rng = np.random.default_rng(5)
+    A, B, d, xr, ur, x0, Q, R, P = random_problem(rng)
+    mpc = LinearMPC(3, 2, 6, Q, R, [-1e3] * 2, [1e3] * 2, angle_states=(2,), osqp_settings=TIGHT)
+    a = mpc.solve(x0, ur[0], A, B, d, xr, ur)
+    x0w = x0 + np.array([0.0, 0.0, 6 * np.pi])
+    b = mpc.solve(x0w, ur[0], A, B, d, xr, ur)
+    np.testing.assert_allclose(a.u, b.u, atol=LQ_TOL)
+    np.testing.assert_allclose(b.x[0], x0, atol=1e-12)      # on the reference's branch
+
+
+def test_matrix_values_are_updated_only_when_the_model_changes(monkeypatch):
+    rng = np.random.default_rng(6)
+    A, B, d, xr, ur, x0, Q, R, P = random_problem(rng)
+    mpc = LinearMPC(3, 2, 6, Q, R, [-1e3] * 2, [1e3] * 2)
+    calls = []
+    real = mpc._solver.update
+    monkeypatch.setattr(mpc._solver, "update", lambda **kw: (calls.append(sorted(kw)), real(**kw)))
+    mpc.solve(x0, ur[0], A, B, d, xr, ur)
+    mpc.solve(x0, ur[0], A, B, d + 1.0, xr, ur)
+    mpc.solve(x0, ur[0], A * 1.01, B, d, xr, ur)
+    assert calls == [["Ax", "l", "u"], ["l", "u"], ["Ax", "l", "u"]]
+
+
+def _fail(n):
+    return lambda raise_error=False: SimpleNamespace(
+        x=np.full(n, np.nan), y=None,
+        info=SimpleNamespace(status_val=osqp.SolverStatus.OSQP_MAX_ITER_REACHED,
+                             status="maximum iterations reached", iter=4000))
+
+
+def test_injected_solver_failure_triggers_the_documented_fallback(monkeypatch):
+    rng = np.random.default_rng(7)
+    A, B, d, xr, ur, x0, Q, R, P = random_problem(rng, N=4)
+    du1 = np.array([0.02, 0.01])
+    mpc = LinearMPC(3, 2, 4, Q, R, [-2, -2], [2, 2], du_first=du1, du_stage=[0.5, 0.5],
+                    steps_per_stage=2.0)
+    ok = mpc.solve(x0, ur[0], A, B, d, xr, ur)
+    assert ok.status == SolverStatus.OK
+    plan = ok.u.copy()
+    monkeypatch.setattr(mpc._solver, "solve", _fail(mpc.n_var))
+    u_prev = ok.u[0]
+    seen = []
+    for _ in range(10):
+        sol = mpc.solve(x0, u_prev, A, B, d, xr, ur)
+        seen.append(sol.status)
+        assert np.all(np.abs(sol.u[0] - u_prev) <= du1 + 1e-15)     # rate limit still holds
+        assert np.all(np.isfinite(sol.u)) and np.all(np.isfinite(sol.x))
+        if sol.status == SolverStatus.FALLBACK_SHIFT:
+            i = int(len(seen) / 2.0)
+            lo, hi = mpc.stage0_bounds(u_prev)
+            np.testing.assert_allclose(sol.u[0], np.clip(plan[i], lo, hi))
+        else:
+            lo, hi = mpc.stage0_bounds(u_prev)
+            np.testing.assert_allclose(sol.u[0], np.clip(ur[0], lo, hi))
+        u_prev = sol.u[0]
+    # the 4-stage plan covers 8 solves at 2 solves per stage, then the reference input
+    assert seen == [SolverStatus.FALLBACK_SHIFT] * 7 + [SolverStatus.FALLBACK_REF] * 3
+    assert mpc.failures == 10
+    monkeypatch.undo()
+    assert mpc.solve(x0, u_prev, A, B, d, xr, ur).status == SolverStatus.OK
+
+
+def test_fallback_without_a_plan_uses_the_reference_input(monkeypatch):
+    rng = np.random.default_rng(8)
+    A, B, d, xr, ur, x0, Q, R, P = random_problem(rng)
+    mpc = LinearMPC(3, 2, 6, Q, R, [-2, -2], [2, 2])
+    monkeypatch.setattr(mpc._solver, "solve", _fail(mpc.n_var))
+    sol = mpc.solve(x0, ur[0], A, B, d, xr, ur)
+    assert sol.status == SolverStatus.FALLBACK_REF
+    np.testing.assert_allclose(sol.u[0], np.clip(ur[0], -2, 2))
+
+
+def test_extra_input_without_rate_limit():
+    """A third input (e.g. a speed factor) with its own box and no rate limit."""
+    rng = np.random.default_rng(9)
+    A, B, d, xr, ur, x0, Q, R, P = random_problem(rng, nu=3)
+    mpc = LinearMPC(3, 3, 6, Q, R, [-1, -1, 0.5], [1, 1, 1.5], du_first=[0.01, 0.01, np.inf],
+                    du_stage=[0.1, 0.1, np.inf])
+    sol = mpc.solve(x0, np.array([0.0, 0.0, 1.0]), A, B, d, xr, ur)
+    assert sol.u.shape == (6, 3)
+    assert 0.5 - CON_TOL <= sol.u[:, 2].min() and sol.u[:, 2].max() <= 1.5 + CON_TOL
+
+
+def test_bad_arguments_name_the_field():
+    with pytest.raises(ScenarioError, match="R"):
+        LinearMPC(3, 2, 5, [1, 1, 1], [1, 0], [0, 0], [1, 1])
+    with pytest.raises(ScenarioError, match="u_min"):
+        LinearMPC(3, 2, 5, [1, 1, 1], [1, 1], [2, 0], [1, 1])
+    with pytest.raises(ScenarioError, match="horizon"):
+        LinearMPC(3, 2, 0, [1, 1, 1], [1, 1], [0, 0], [1, 1])
+    with pytest.raises(ScenarioError, match="P"):
+        LinearMPC(3, 2, 5, [1, 1, 1], [1, 1], [0, 0], [1, 1], P=np.ones((2, 2)))
+
+
+# --------------------------------------------------------------------------- helpers
+def test_wind_estimator_recovers_a_steady_wind_on_the_3dof_plant():
+    w = Wind.from_meteo(5.0, np.pi / 2)
+    plant = UAV3DOFPlant(wind=w)
+    plant.reset(np.array([0.0, 0.0, 100.0]), 0.3, 22.0)
+    est = WindEstimator(1.0)
+    est.reset(plant.output())
+    for k in range(300):
+        plant.step(np.array([22.0, 0.2 * np.sin(0.01 * k)]), 0.01)
+        est.update(plant.output(), 0.01)
+    np.testing.assert_allclose(est.estimate, w.vector, atol=1e-4)
+
+
+def test_wind_timing_keeps_the_airspeed_feasible_and_is_identity_without_wind():
+    traj = sine_reference(v=23.0, amp=40.0)
+    lim = Limits()
+    samp = ReferenceSampler(traj, 0.05, extra=5.0)
+    timing = WindTiming(samp, lim, margin=0.02)
+    np.testing.assert_allclose(timing.sigma, 1.0)
+    w = np.array([-5.0, 0.0])        # 5 m/s from the north: a headwind
+    timing.update(w)
+    tau = np.linspace(traj.t0, traj.tf, 400)
+    sg, sl = timing.rate(tau)
+    assert np.all(sg <= 1.0) and sg.min() < 0.9
+    _, u = samp.reference(tau, w, sg, sl)
+    assert np.all(u[:, 0] <= lim.airspeed_max * 0.98 + 0.05)
+    # the rate of σ respects its share of the airspeed-rate limit
+    slope_t = np.abs(np.diff(timing.sigma)) / samp.h
+    assert slope_t.max() <= 0.5 * lim.airspeed_rate / 24.0 + 1e-9
+    # advancing by dt then by -dt is the identity
+    t1 = timing.advance(10.0, 3.0)
+    assert float(timing.advance(t1, -3.0)) == pytest.approx(10.0, abs=1e-9)
+
+
+def test_reference_sampler_matches_the_trajectory_and_extends_straight():
+    traj = sine_reference()
+    samp = ReferenceSampler(traj, 0.01, extra=10.0)
+    t = np.linspace(traj.t0, traj.tf, 77)
+    x, u = samp.reference(t)
+    np.testing.assert_allclose(x, traj.state(t), atol=1e-4)
+    np.testing.assert_allclose(u, traj.input(t), atol=1e-4)
+    xe, ue = samp.reference(np.array([traj.tf + 5.0]))
+    xf = traj.state(traj.tf)[0]
+    v = traj.flat(traj.tf, 1)[0]
+    np.testing.assert_allclose(xe[0, :2], xf[:2] + 5.0 * v, atol=1e-6)
+    assert ue[0, 1] == pytest.approx(0.0, abs=1e-12)
+    xw, _ = samp.reference(t, np.array([1.0, 2.0]))
+    x2, _ = air_relative_reference(traj.system, traj.flags(t, 2), np.array([1.0, 2.0]), traj.state(t))
+    np.testing.assert_allclose(xw, x2, atol=1e-4)
