@@ -1,0 +1,211 @@
+"""Metrics of a closed-loop run, each defined exactly (the README and ``--json`` use these).
+
+All distances are horizontal (north, east) in metres; positions are the measurements
+``y[:, :2]`` recorded once per controller step; inputs are the *commanded* ``u``.
+
+``completed``
+    The run ended because the controller's virtual time reached the end of the reference
+    (``result.end == "end of reference"``) and the last recorded position is within
+    :data:`COMPLETION_RADIUS_M` (50 m) of the last waypoint.
+``waypoint_miss_m``
+    For each mission waypoint (``trajectory.waypoints[1:]``; the start is not a
+    waypoint), the smallest distance from the waypoint to the flown path, the polyline
+    through the recorded positions (point-to-segment distances, exact).
+``max_waypoint_miss_m``
+    The largest of them.
+``path_error_rms_m``, ``path_error_max_m``
+    Root mean square and maximum over the recorded positions of the distance to the
+    nearest point of the reference path ``{z(τ) : τ ∈ [t0, tf]}`` (:func:`path_distance`).
+``tracking_error_rms_m``
+    Root mean square of ``|p_k − z(τ_k)|``, the distance to the reference position at
+    the step's virtual time (``τ = t`` in tracking mode; the recorded ``x_ref``).
+``input_violation_max``
+    Largest exceedance of the input boxes by a command,
+    ``max_k,i max(0, u_ki − u_max,i, u_min,i − u_ki)``, pooled over the inputs in their
+    units (m/s, rad); exceedances below ``1e-9`` count as zero.
+``rate_violation_max``
+    Largest exceedance of the rate limits by consecutive commands,
+    ``max_k,i max(0, |u_k+1,i − u_k,i| / Te − rate_i)`` (m/s², rad/s); below ``1e-9``
+    (rounding of the difference of two floats divided by ``Te``) counts as zero.
+``solve_ms_median``, ``solve_ms_p99``
+    Median and 99th percentile of the per-step optimisation wall time [ms].
+``solver_failures``
+    Steps whose status is a fallback (``SolverStatus.FALLBACK_SHIFT`` or ``FALLBACK_REF``).
+``steps``
+    Recorded controller steps.
+``wall_s``
+    Wall time of the simulation loop [s].
+``flight_time_s``
+    ``t_last − t_first`` [s].
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from .controller import SolverStatus
+from .limits import Limits
+from .sim import SimResult
+from .trajectory import Trajectory
+
+__all__ = ["Metrics", "compute_metrics", "path_distance", "polyline_distance",
+           "COMPLETION_RADIUS_M"]
+
+#: Radius around the last waypoint within which a run that reached the end is completed [m].
+COMPLETION_RADIUS_M = 50.0
+
+_VIOLATION_TOL = 1e-9
+_PATH_SPACING_M = 0.5
+_CANDIDATES = 8
+
+
+@dataclass(frozen=True)
+class Metrics:
+    """The metrics of one run (see the module docstring for the exact definitions)."""
+
+    completed: bool
+    end: str
+    waypoint_miss_m: list[float]
+    max_waypoint_miss_m: float
+    path_error_rms_m: float
+    path_error_max_m: float
+    tracking_error_rms_m: float
+    input_violation_max: float
+    rate_violation_max: float
+    solve_ms_median: float
+    solve_ms_p99: float
+    solver_failures: int
+    steps: int
+    wall_s: float
+    flight_time_s: float
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain JSON-able dict."""
+        return asdict(self)
+
+
+def polyline_distance(points: np.ndarray, polyline: np.ndarray) -> np.ndarray:
+    """Distance of each of ``points (m, 2)`` to the polyline through ``polyline (n, 2)``.
+
+    Exact point-to-segment distances, vectorised (``O(m n)`` memory in chunks).
+    """
+    P = np.atleast_2d(np.asarray(points, float))
+    L = np.atleast_2d(np.asarray(polyline, float))
+    if L.shape[0] == 1:
+        return np.hypot(*(P - L[0]).T)
+    a, b = L[:-1], L[1:]
+    ab = b - a
+    den = np.maximum(np.sum(ab * ab, axis=1), 1e-300)
+    out = np.empty(P.shape[0])
+    chunk = max(1, 2_000_000 // max(1, a.shape[0]))
+    for s in range(0, P.shape[0], chunk):
+        p = P[s:s + chunk, None, :]
+        lam = np.clip(np.sum((p - a) * ab, axis=2) / den, 0.0, 1.0)
+        q = a + lam[..., None] * ab
+        out[s:s + chunk] = np.sqrt(np.min(np.sum((p - q) ** 2, axis=2), axis=1))
+    return out
+
+
+def path_distance(trajectory: Trajectory, points: np.ndarray) -> np.ndarray:
+    """Horizontal distance of ``points (m, 2)`` to the reference path ``z([t0, tf])``.
+
+    The path is sampled every 0.5 m of arc length; the 8 nearest samples are found with
+    a ``cKDTree`` (several, because where the path crosses itself the nearest sample can
+    lie on the other pass); around each the foot point is refined on the two adjacent
+    chords, then by two Newton steps on ``(z(τ) − p)·ż(τ) = 0`` kept within the
+    neighbouring samples, and the smallest distance is kept (the remaining error is far
+    below a millimetre); the ends of the path are honoured.
+    """
+    P = np.atleast_2d(np.asarray(points, float))[:, :2]
+    n = max(2, int(np.ceil(trajectory.length / _PATH_SPACING_M)) + 1)
+    ts = trajectory.time_at_arc(np.linspace(0.0, trajectory.length, n))
+    zs = trajectory.flat(ts)
+    m = P.shape[0]
+    k = min(_CANDIDATES, n)
+    _, idx = cKDTree(zs).query(P, k=k)          # several candidates: where the path crosses
+    idx = idx.reshape(m, k)                     # itself the nearest sample can be on the
+    Pk = np.repeat(P, k, axis=0)                # other pass than the nearest point
+    i = idx.ravel()
+    lo = np.maximum(i - 1, 0)
+    hi = np.minimum(i + 1, n - 1)
+    best_t = ts[i].copy()
+    best_d = np.hypot(*(Pk - zs[i]).T)
+    for a_, b_ in ((lo, i), (i, hi)):
+        ab = zs[b_] - zs[a_]
+        den = np.maximum(np.sum(ab * ab, axis=1), 1e-300)
+        lam = np.clip(np.sum((Pk - zs[a_]) * ab, axis=1) / den, 0.0, 1.0)
+        d = np.hypot(*(Pk - zs[a_] - lam[:, None] * ab).T)
+        better = d < best_d
+        best_d = np.where(better, d, best_d)
+        best_t = np.where(better, ts[a_] + lam * (ts[b_] - ts[a_]), best_t)
+    t = best_t
+    for _ in range(2):
+        r = trajectory.flat(t) - Pk
+        zd = trajectory.flat(t, 1)
+        zdd = trajectory.flat(t, 2)
+        g = np.sum(r * zd, axis=1)
+        h = np.sum(zd * zd, axis=1) + np.sum(r * zdd, axis=1)
+        step = np.where(h > 0, g / np.where(h > 0, h, 1.0), 0.0)
+        t = np.clip(t - step, ts[lo], ts[hi])
+    d = np.minimum(np.hypot(*(trajectory.flat(t) - Pk).T), best_d)
+    return d.reshape(m, k).min(axis=1)
+
+
+def compute_metrics(result: SimResult, trajectory: Trajectory, limits: Limits) -> Metrics:
+    """All metrics of a run (exact definitions in the module docstring).
+
+    Parameters
+    ----------
+    result : SimResult
+    trajectory : Trajectory
+        The reference the run followed (its waypoints and path).
+    limits : Limits
+        Input boxes and rate limits the commands are checked against.
+    """
+    n = result.steps
+    if n == 0:
+        nan = float("nan")
+        return Metrics(False, result.end, [], nan, nan, nan, nan, 0.0, 0.0, nan, nan, 0, 0,
+                       float(result.wall_s), 0.0)
+    p = result.y[:, :2]
+    wps = np.asarray(trajectory.waypoints, float)[1:, :2]
+    miss = polyline_distance(wps, p) if wps.size else np.zeros(0)
+    last = np.asarray(trajectory.waypoints, float)[-1, :2]
+    completed = bool(result.end == "end of reference"
+                     and np.hypot(*(p[-1] - last)) <= COMPLETION_RADIUS_M)
+    dpath = path_distance(trajectory, p)
+    dtrack = np.hypot(*(p - result.x_ref[:, :2]).T)
+    u = result.u
+    umin = np.asarray(limits.u_min)
+    umax = np.asarray(limits.u_max)
+    box = np.maximum(0.0, np.maximum(u - umax, umin - u)).max()
+    if n > 1:
+        rate = np.abs(np.diff(u, axis=0)) / result.Te - np.asarray(limits.du_max)
+        rate_v = max(0.0, float(rate.max()))
+    else:
+        rate_v = 0.0
+    box = float(box) if box > _VIOLATION_TOL else 0.0
+    rate_v = rate_v if rate_v > _VIOLATION_TOL else 0.0
+    fails = int(np.isin(result.status, (SolverStatus.FALLBACK_SHIFT, SolverStatus.FALLBACK_REF)).sum())
+    ms = 1e3 * result.solve_s
+    return Metrics(
+        completed=completed,
+        end=result.end,
+        waypoint_miss_m=[float(v) for v in miss],
+        max_waypoint_miss_m=float(miss.max()) if miss.size else 0.0,
+        path_error_rms_m=float(np.sqrt(np.mean(dpath ** 2))),
+        path_error_max_m=float(dpath.max()),
+        tracking_error_rms_m=float(np.sqrt(np.mean(dtrack ** 2))),
+        input_violation_max=box,
+        rate_violation_max=rate_v,
+        solve_ms_median=float(np.median(ms)),
+        solve_ms_p99=float(np.percentile(ms, 99)),
+        solver_failures=fails,
+        steps=int(n),
+        wall_s=float(result.wall_s),
+        flight_time_s=float(result.t[-1] - result.t[0]),
+    )
