@@ -12,19 +12,20 @@ import time
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from flatmpc.errors import InfeasibleTrajectoryError
 from flatmpc.planner import plan
 from flatmpc.scenario import Mission, load_scenario
 
 
 def random_mission(n: int, seed: int = 0) -> Mission:
-    """A seeded random walk of ``n`` waypoints 350–650 m apart, turning up to ±100°."""
+    """A seeded random walk of ``n`` waypoints 400–700 m apart, turning up to ±90°."""
     rng = np.random.default_rng(seed)
     psi = 0.0
     pts = [np.zeros(2)]
     for i in range(n):
         if i:
-            psi += rng.uniform(-1.75, 1.75)
-        pts.append(pts[-1] + rng.uniform(350, 650) * np.array([math.cos(psi), math.sin(psi)]))
+            psi += rng.uniform(-1.57, 1.57)
+        pts.append(pts[-1] + rng.uniform(400, 700) * np.array([math.cos(psi), math.sin(psi)]))
     return Mission(np.array([0.0, 0.0, 150.0]), np.array(pts[1:]))
 
 
@@ -46,7 +47,11 @@ def main() -> None:
         print("waypoints  median_s  flight_s  ok")
         for n in (8, 16, 32, 64):
             m = random_mission(n, seed=n)
-            med, p = median_time(lambda: plan(m, sc.limits, sc.planner), repeat=3)
+            try:
+                med, p = median_time(lambda: plan(m, sc.limits, sc.planner), repeat=3)
+            except InfeasibleTrajectoryError as e:
+                print(f"{n:9d}  infeasible: {e}")
+                continue
             print(f"{n:9d}  {med:8.3f}  {p.trajectory.duration:8.1f}  {p.report.ok}")
 
 

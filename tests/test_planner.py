@@ -162,3 +162,29 @@ def test_start_airspeed_outside_limits_is_rejected():
     m = Mission(np.array([0.0, 0.0, 100.0]), np.array([[500.0, 0.0]]), start_airspeed=30.0)
     with pytest.raises(ScenarioError, match="start_airspeed"):
         plan(m)
+
+
+def test_replanning_from_a_reference_point_in_a_turn_is_continuous(paper_trajectory, paper_scenario):
+    """A new plan started from the flags of the current reference keeps position, heading,
+    airspeed, bank and their rates continuous across the switch."""
+    old = paper_trajectory
+    lim = paper_scenario.limits
+    tau = 28.8      # in the first turn, bank near its largest value
+    assert abs(old.input(tau)[0, 1]) > 0.2
+    fl = old.flags(tau, 3)[:, 0]
+    m = Mission(np.append(fl[0], 150.0), np.array([[-200.0, 300.0], [300.0, 300.0]]))
+    new = plan(m, lim, start_flags=fl[1:]).trajectory
+    np.testing.assert_allclose(new.flat(new.t0), old.flat(tau), atol=1e-9)
+    np.testing.assert_allclose(new.state(new.t0)[0, 2] % (2 * np.pi),
+                               old.state(tau)[0, 2] % (2 * np.pi), atol=1e-9)
+    np.testing.assert_allclose(new.input(new.t0), old.input(tau), atol=1e-9)
+    np.testing.assert_allclose(new.input_rate(new.t0), old.input_rate(tau), atol=1e-9)
+    assert verify(new, lim).ok
+
+
+def test_bad_start_flags_are_rejected():
+    m = Mission(np.array([0.0, 0.0, 100.0]), np.array([[500.0, 0.0]]))
+    with pytest.raises(ScenarioError, match="start_flags"):
+        plan(m, start_flags=np.zeros((2, 2)))
+    with pytest.raises(ScenarioError, match="start speed"):
+        plan(m, start_flags=np.array([[5.0, 0.0], [0.0, 0.0], [0.0, 0.0]]))

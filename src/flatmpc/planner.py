@@ -65,10 +65,13 @@ CONSTRAINTS = ("airspeed_min", "airspeed_max", "bank", "airspeed_rate", "bank_ra
 
 _COLLOCATION_PER_SPAN = 6     # constraint points per knot span
 _VERIFY_FACTOR = 10           # verification grid is this much finer
-_INTERIOR_KNOTS = 3           # extra knots per waypoint segment
+_INTERIOR_KNOTS = 3           # least number of extra knots per waypoint segment
+_KNOT_DT = 8.0                # s, largest knot spacing
 _PENALTY0 = 10.0              # first weight of a violated limit row (cost normalised to ~1)
 _ACCEL_WEIGHT = 1.0           # weight of the tangential acceleration (keeps v_a steady)
-_SCP_ITERS = 25
+_SCP_ITERS = 40
+_PROX0 = 1e-3
+_PROX_MAX = 10.0
 _DENSE_MAX = 240              # unknowns up to which the KKT system is solved dense
 _VERIFY_TOL = 1e-9            # relative tolerance of the verification
 _MIN_SEGMENT_M = 1.0          # consecutive waypoints closer than this are duplicates
@@ -205,10 +208,11 @@ def verify(traj: Trajectory, limits: Limits, points_per_span: int | None = None)
 class _SplineQP:
     """The control-point QP for one time allocation (built once, iterated by SCP)."""
 
-    def __init__(self, points: np.ndarray, times: np.ndarray, degree: int, v0: np.ndarray,
+    def __init__(self, points: np.ndarray, times: np.ndarray, degree: int, start_flags: np.ndarray,
                  limits: Limits, margin: float) -> None:
         self.points, self.times, self.k = points, times, degree
-        self.knots = clamped_knots(times, degree, _INTERIOR_KNOTS)
+        n_int = np.maximum(_INTERIOR_KNOTS, np.ceil(np.diff(times) / _KNOT_DT).astype(int) - 1)
+        self.knots = clamped_knots(times, degree, n_int)
         self.n_c = len(self.knots) - degree - 1
         spans = np.unique(self.knots[degree:-degree])
         tg = np.concatenate([np.linspace(a, b, _COLLOCATION_PER_SPAN, endpoint=False)
@@ -240,7 +244,9 @@ class _SplineQP:
              basis_matrix(self.knots, degree, [t0, tf], 2),
              basis_matrix(self.knots, degree, [t0, tf], 3)]
         self.E = np.vstack(E)
-        self.e_rhs = np.vstack([points, v0[None, :], np.zeros((4, 2))])
+        # rows: waypoints, ż(t0), z̈(t0), z̈(tf), z⃛(t0), z⃛(tf)
+        self.e_rhs = np.vstack([points, start_flags[0], start_flags[1], np.zeros(2),
+                                start_flags[2], np.zeros(2)])
         H1 = derivative_gram(self.knots, degree, 3)
         self.H1 = H1
         n_c = self.n_c
@@ -315,14 +321,16 @@ class _SplineQP:
         return M, lo, hi
 
     def solve(self, c_prev: np.ndarray, weights: np.ndarray, cost_scale: float,
-              accel_weight: float) -> tuple[np.ndarray, np.ndarray]:
+              accel_weight: float, prox: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         """One penalty-SCP step linearised at ``c_prev``.
 
         Minimises ``J_jerk / cost_scale + accel_weight ∫ (e·z̈ / a_max)² dt
         + Σ_g w_g (m_g·c − clip(m_g·c_prev, lo_g, hi_g))²`` subject to the equality
         constraints, by one dense KKT solve. Rows whose current value lies outside its
         interval are pulled to the nearest bound with weight ``w_g``; the caller raises
-        ``w_g`` where a limit stays violated (a quadratic-penalty continuation).
+        ``w_g`` where a limit stays violated (a quadratic-penalty continuation). A proximal
+        term ``prox · h̄ ||c − c_prev||²`` (``h̄`` the mean Hessian diagonal) damps the
+        step where the linearisation is poor (Levenberg–Marquardt style).
 
         Returns the new coefficients ``(n_c, 2)`` and the relative violations
         ``(4 n_g,)`` of the previous iterate.
@@ -345,12 +353,21 @@ class _SplineQP:
             MW = (sp.diags(w) @ M).T
             H = self.Hj_s / cost_scale + MW @ M
             rhs[:2 * n] = MW @ acc_t
+            if prox > 0:
+                mu = prox * float(H.diagonal().mean())
+                H = H + mu * sp.identity(2 * n)
+                rhs[:2 * n] += mu * x_prev
             K = sp.bmat([[H, self.E2.T], [self.E2, None]], format="csc")
             x = spla.spsolve(K, rhs)
         else:
             MW = (M * w[:, None]).T
-            self.K[: 2 * n, : 2 * n] = self.Hj / cost_scale + MW @ M
+            H = self.Hj / cost_scale + MW @ M
             rhs[:2 * n] = MW @ acc_t
+            if prox > 0:
+                mu = prox * float(np.diag(H).mean())
+                H[np.diag_indices(2 * n)] += mu
+                rhs[:2 * n] += mu * x_prev
+            self.K[: 2 * n, : 2 * n] = H
             x = np.linalg.solve(self.K, rhs)
         self.solves += 1
         return np.column_stack([x[:n], x[n:2 * n]]), viol
@@ -367,29 +384,51 @@ def _arc_lengths(knots: np.ndarray, k: int, c: np.ndarray, times: np.ndarray) ->
     return np.array(out)
 
 
-def _attempt(points: np.ndarray, seg_len: np.ndarray, cruise: float, degree: int, heading0: float,
-             v_start: float | None, limits: Limits, margin: float) -> tuple[Trajectory, VerificationReport, int, np.ndarray, float]:
-    """Plan for one cruise speed; returns (trajectory, report, qp solves, seg lengths, slack max)."""
+def _initial_lengths(points: np.ndarray, heading0: float, chord: np.ndarray, limits: Limits) -> np.ndarray:
+    """First guess of the segments' arc lengths: the chord plus the extra length of turning
+    onto it (heading change ``Δψ`` at the segment's start, at a turn radius of twice the
+    tightest one at mid-range airspeed): ``L = chord + R (|Δψ| − sin|Δψ|)``."""
+    d = np.diff(points, axis=0)
+    psi = np.arctan2(d[:, 1], d[:, 0])
+    incoming = np.concatenate([[heading0], psi[:-1]])
+    dpsi = np.abs((psi - incoming + np.pi) % (2 * np.pi) - np.pi)
+    v = 0.5 * (limits.airspeed_min + limits.airspeed_max)
+    radius = 2.0 * v * v / (G * math.tan(limits.bank))
+    return chord + radius * (dpsi - np.sin(dpsi)) + 0.02 * chord
+
+
+def _attempt(points: np.ndarray, seg_len: np.ndarray, cruise: float, degree: int,
+             start_flags: np.ndarray | None, heading0: float, v_start: float | None, limits: Limits,
+             margin: float) -> tuple[Trajectory, VerificationReport, int, np.ndarray, float]:
+    """Plan for one cruise speed; returns (trajectory, report, qp solves, seg lengths, max violation)."""
     solves = 0
     L = seg_len.copy()
-    traj = rep = None
-    smax = np.inf
+    if start_flags is None:   # steady, wings-level start
+        v = v_start if v_start is not None else cruise
+        start_flags = np.array([[v * math.cos(heading0), v * math.sin(heading0)], [0.0, 0.0], [0.0, 0.0]])
     for _ in range(3):   # time allocation ↔ arc length fixed point
         times = np.concatenate([[0.0], np.cumsum(L / cruise)])
-        v0 = (v_start if v_start is not None else cruise) * np.array([math.cos(heading0), math.sin(heading0)])
-        qp = _SplineQP(points, times, degree, v0, limits, margin)
+        qp = _SplineQP(points, times, degree, start_flags, limits, margin)
         c = qp.unconstrained()
         cost0 = max(float(np.sum(c * (qp.H1 @ c))), 1e-12)
         weights = np.zeros(4 * qp.tg.size)
-        worst = []
+        worst: list[float] = []
+        prox = 0.0
         for _it in range(_SCP_ITERS):
-            c, viol = qp.solve(c, weights, cost0, _ACCEL_WEIGHT)
+            c_new, viol = qp.solve(c, weights, cost0, _ACCEL_WEIGHT, prox)
+            if not np.all(np.isfinite(c_new)):
+                break   # numerically broken step: keep the last finite iterate
+            c = c_new
             bad = viol > 0
             if not bad.any() and _it > 1:
                 break
             worst.append(float(viol.max()))
-            if len(worst) > 6 and worst[-1] > worst[-2] > worst[-3] > worst[-4]:
-                break   # the penalty continuation diverges: this allocation is infeasible
+            if len(worst) > 1 and worst[-1] > worst[-2]:
+                prox = max(4.0 * prox, _PROX0)   # poor linearisation: damp the next step
+            else:
+                prox *= 0.5
+            if prox > _PROX_MAX:
+                break   # no progress even with tiny steps: this allocation is infeasible
             weights = np.where(bad, np.maximum(weights * 4.0, _PENALTY0), weights)
         solves += qp.solves
         smax = float(viol.max())
@@ -397,14 +436,16 @@ def _attempt(points: np.ndarray, seg_len: np.ndarray, cruise: float, degree: int
         traj = Trajectory(spline, UAV3DOF(), 0.0, times, points)
         rep = verify(traj, limits)
         L_new = _arc_lengths(qp.knots, degree, c, times)
+        if not np.all(np.isfinite(L_new)) or np.any(L_new <= 0):
+            break   # diverged: keep the (unverified) last trajectory as the failure report
         if np.max(np.abs(L_new - L) / L) < 1e-3:
             break
         L = L_new
-    assert traj is not None and rep is not None  # loop runs at least once  # noqa: S101
     return traj, rep, solves, L, smax
 
 
-def plan(mission: Mission, limits: Limits = Limits(), settings: PlannerSettings = PlannerSettings()) -> Plan:
+def plan(mission: Mission, limits: Limits = Limits(), settings: PlannerSettings = PlannerSettings(),
+         start_flags: np.ndarray | None = None) -> Plan:
     """Plan a verified flat trajectory from ``mission.start`` through its waypoints.
 
     Parameters
@@ -415,6 +456,11 @@ def plan(mission: Mission, limits: Limits = Limits(), settings: PlannerSettings 
         Airspeed range, bank, airspeed-rate and bank-rate limits.
     settings : PlannerSettings
         Degree, cruise speed, objective and optimisation margin.
+    start_flags : ndarray (3, 2), optional
+        ``(ż, z̈, z⃛)`` at the start, for replanning in flight: the new reference then
+        continues the old one's position, heading, airspeed, bank and their rates
+        (take them from ``Trajectory.flags(τ, 3)[1:, 0]``). Overrides the mission's
+        start heading and airspeed. Default: steady, wings-level flight.
 
     Returns
     -------
@@ -433,6 +479,17 @@ def plan(mission: Mission, limits: Limits = Limits(), settings: PlannerSettings 
     t_start = time.perf_counter()
     points = np.vstack([mission.start[None, :2], mission.waypoints[:, :2]])
     _validate(points)
+    speed0 = mission.start_airspeed
+    if start_flags is not None:
+        start_flags = np.asarray(start_flags, float)
+        if start_flags.shape != (3, 2) or not np.all(np.isfinite(start_flags)):
+            raise ScenarioError(f"start_flags: expected finite (ż, z̈, z⃛) of shape (3, 2), got "
+                                f"{start_flags!r}")
+        speed0 = float(np.hypot(*start_flags[0]))
+        if not limits.airspeed_min * 0.999 <= speed0 <= limits.airspeed_max * 1.001:
+            raise ScenarioError(f"start_flags: start speed {speed0:.3f} m/s is outside limits.airspeed "
+                                f"[{limits.airspeed_min}, {limits.airspeed_max}]")
+        speed0 = min(max(speed0, limits.airspeed_min), limits.airspeed_max)
     if settings.degree < 4:
         raise ScenarioError(f"planner.degree: expected >= 4, got {settings.degree}")
     v_start = mission.start_airspeed
@@ -453,12 +510,13 @@ def plan(mission: Mission, limits: Limits = Limits(), settings: PlannerSettings 
                                 f"limits.airspeed [{vmin}, {vmax}]")
     solves = 0
     best: tuple | None = None
-    L = chord * 1.02
+    L = _initial_lengths(points, heading0 if start_flags is None else
+                         math.atan2(start_flags[0][1], start_flags[0][0]), chord, limits)
     altitude = float(mission.start[2])
 
     def run(v: float) -> tuple:
         nonlocal solves, L
-        res = _attempt(points, L, v, settings.degree, heading0, v_start, limits, m)
+        res = _attempt(points, L, v, settings.degree, start_flags, heading0, v_start, limits, m)
         solves += res[2]
         if res[1].ok:
             L = res[3]
@@ -480,8 +538,11 @@ def plan(mission: Mission, limits: Limits = Limits(), settings: PlannerSettings 
         # shortest duration: the largest cruise speed that verifies. First find a
         # feasible speed (mid-range, then slower), then bisect toward the fastest.
         hi = settings.cruise_speed if settings.cruise_speed is not None else hi_v
-        for frac in (0.5, 0.3, 0.15, 0.05):
-            v = min(hi, vmin + frac * dv) if settings.cruise_speed is None else hi * (0.5 + frac)
+        candidates = [min(hi, vmin + f * dv) if settings.cruise_speed is None else hi * (0.5 + f)
+                      for f in (0.5, 0.3, 0.15, 0.05)]
+        if speed0 is not None:   # a given start speed: cruising at it needs no speed change
+            candidates.insert(0, speed0)
+        for v in candidates:
             v = max(min(v, hi), lo_v)
             res = run(v)
             if res[1].ok:

@@ -14,9 +14,11 @@ from scipy.interpolate import BSpline
 __all__ = ["clamped_knots", "basis_matrix", "derivative_gram"]
 
 
-def clamped_knots(breakpoints: np.ndarray, degree: int, interior_per_segment: int = 0) -> np.ndarray:
+def clamped_knots(breakpoints: np.ndarray, degree: int,
+                  interior_per_segment: int | np.ndarray = 0) -> np.ndarray:
     """Clamped knot vector over ``breakpoints`` (strictly increasing), with
-    ``interior_per_segment`` extra equally spaced simple knots inside each segment.
+    ``interior_per_segment`` (one count, or one per segment) extra equally spaced simple
+    knots inside each segment.
 
     Every interior knot is simple, so the spline is ``C^(degree-1)`` everywhere.
     """
@@ -25,7 +27,8 @@ def clamped_knots(breakpoints: np.ndarray, degree: int, interior_per_segment: in
         raise ValueError("breakpoints must be a strictly increasing 1-D array of length >= 2")
     if degree < 1:
         raise ValueError(f"degree must be >= 1, got {degree}")
-    parts = [np.linspace(a, c, interior_per_segment + 2)[:-1] for a, c in zip(b[:-1], b[1:])]
+    n_int = np.broadcast_to(np.asarray(interior_per_segment, int), (b.size - 1,))
+    parts = [np.linspace(a, c, n + 2)[:-1] for a, c, n in zip(b[:-1], b[1:], n_int)]
     inner = np.concatenate(parts + [b[-1:]])
     return np.concatenate([np.full(degree, b[0]), inner, np.full(degree, b[-1])])
 
