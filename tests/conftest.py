@@ -34,3 +34,14 @@ def paper_plan(paper_scenario):
 @pytest.fixture(scope="session")
 def paper_trajectory(paper_plan):
     return paper_plan.trajectory
+
+
+#: Cases run by the fuzz tests, printed at the end of the session.
+FUZZ_COUNTS: "collections.Counter[str]" = __import__("collections").Counter()
+
+
+def pytest_terminal_summary(terminalreporter):
+    if FUZZ_COUNTS:
+        terminalreporter.write_sep("-", "fuzzing")
+        for k, v in FUZZ_COUNTS.items():
+            terminalreporter.write_line(f"{k}: {v}")
