@@ -298,3 +298,11 @@ def test_plant_bad_input_raises():
     plant.reset([0.0, 0.0, 100.0], 0.0, 25.0)
     with pytest.raises(ScenarioError, match="dt"):
         plant.step(np.array([25.0, 0.0]), 0.0)
+
+
+@pytest.mark.parametrize("va", [18.0, 20.5, 22.0, 24.58, 25.0, 27.3, 30.0])
+def test_trim_over_the_flight_envelope(va):
+    """Trim must succeed at every airspeed the planner may choose (regression: 24.58 m/s
+    was rejected although the residual was 4e-15)."""
+    tr = trim(va)
+    assert tr.residual < 1e-8 and 0.0 <= tr.throttle <= 1.0

@@ -506,7 +506,9 @@ def trim(airspeed: float = 25.0, params: FixedWingParams = AEROSONDE) -> TrimRes
     alpha, beta, de, dt, da, dr = (float(v) for v in sol.x)
     xd = rhs(_trim_state(va, alpha, beta).tolist(), de, da, dr, dt, *_ZERO3, *_ZERO3)
     res = max(abs(v) for v in xd[3:])
-    if not sol.success or not math.isfinite(res) or res > 1e-8 or abs(alpha) >= p.alpha0:
+    # the residual is the criterion: hybr may report 'no progress' at a tolerance below
+    # what floating point allows although the residual is ~1e-15
+    if not math.isfinite(res) or res > 1e-8 or abs(alpha) >= p.alpha0:
         raise ScenarioError(f"airspeed: no straight-and-level trim found at {va} m/s "
                             f"(residual {res:.3g}, alpha {alpha:.3g} rad)")
     if not 0.0 <= dt <= 1.0:
