@@ -76,7 +76,8 @@ def main() -> None:
         l1_us = bench_l1(traj)
     print(f"reference: {traj.length:.0f} m, {traj.duration:.0f} s")
     print(f"ClosestPoint.update   median {cp_us:6.1f} us  ({N_STEPS} steps)")
-    print(f"L1Guidance.step       median {l1_us:6.1f} us  ({N_STEPS} steps, 3-DOF plant, 5 m/s from east)")
+    print(f"L1Guidance.step       median {l1_us:6.1f} us  "
+          f"({N_STEPS} steps, 3-DOF plant, 5 m/s from east)")
 
 
 if __name__ == "__main__":

@@ -44,7 +44,8 @@ def test_f_d_alpha_is_stretched_euler():
     a = np.linspace(0.2, 1.5, 20)
     out = f_d_alpha(SYS, x, u, a, TE, WIND)
     assert out.shape == (20, 3)
-    assert np.allclose(out, x + (a * TE)[:, None] * SYS.dynamics(x, u, WIND), atol=TOL_EXACT, rtol=0)
+    expected = x + (a * TE)[:, None] * SYS.dynamics(x, u, WIND)
+    assert np.allclose(out, expected, atol=TOL_EXACT, rtol=0)
     # α = 1 is the Euler model (8.7)
     assert np.allclose(f_d_alpha(SYS, x[0], u[0], 1.0, TE), x[0] + TE * SYS.dynamics(x[0], u[0]))
 
@@ -71,7 +72,7 @@ def test_matrices_against_finite_differences(alpha_j):
 
 @pytest.mark.parametrize("form", ["taylor", "chapter"])
 def test_alpha_one_reproduces_euler_model(form):
-    """α^j = α = 1: A = I + Te f_x, B = Te f_u, d = Te (f − f_x x − f_u u), i.e. (8.13)–(8.14)."""
+    """α^j = α = 1: A = I + Te f_x, B = Te f_u, d = Te (f − f_x x − f_u u), as (8.13)–(8.14)."""
     x, u = _points(10, 2)
     m = alpha_linearization(SYS, x, u, TE, 1.0, WIND, form=form)
     fx, fu = SYS.jacobians_batch(x, u)

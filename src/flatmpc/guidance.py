@@ -111,6 +111,10 @@ class L1Settings:
         Look-ahead window of the closest-point search [s].
     table_dt : float
         Table step of the closest-point search [s].
+    initial_window_s : float or None
+        Span of the first, global closest-point search from ``t0`` at :meth:`reset`
+        [s]; ``None`` searches the whole reference (a far start joins the path at its
+        closest point, possibly skipping waypoints, as (8.20) reads).
     """
 
     period: float = 20.0
@@ -125,6 +129,7 @@ class L1Settings:
     jerk_margin: float = 0.5
     window_s: float = 5.0
     table_dt: float = 0.05
+    initial_window_s: float | None = None
 
     def __post_init__(self) -> None:
         _num("period", self.period, 0.0)
@@ -138,7 +143,8 @@ class L1Settings:
             raise ScenarioError(f"l1.wind: expected a flatmpc.Wind or None, got {self.wind!r}")
         _num("wind_tau", self.wind_tau, 0.0)
         if not isinstance(self.crab_correction, bool):
-            raise ScenarioError(f"l1.crab_correction: expected true or false, got {self.crab_correction!r}")
+            raise ScenarioError(f"l1.crab_correction: expected true or false, "
+                                f"got {self.crab_correction!r}")
         if self.law not in ("tangent-ff", "park"):
             raise ScenarioError(f"l1.law: expected 'tangent-ff' or 'park', got {self.law!r}")
         _num("capture_angle", self.capture_angle, 0.0)
@@ -147,9 +153,12 @@ class L1Settings:
                                 f"got {self.capture_angle!r}")
         _num("jerk_margin", self.jerk_margin, 0.0, open_lo=False)
         if self.jerk_margin > 1.0:
-            raise ScenarioError(f"l1.jerk_margin: expected a value in [0, 1], got {self.jerk_margin!r}")
+            raise ScenarioError(f"l1.jerk_margin: expected a value in [0, 1], "
+                                f"got {self.jerk_margin!r}")
         _num("window_s", self.window_s, 0.0)
         _num("table_dt", self.table_dt, 0.0)
+        if self.initial_window_s is not None:
+            _num("initial_window_s", self.initial_window_s, 0.0)
 
     @property
     def l1_ratio(self) -> float:
@@ -189,12 +198,16 @@ class L1Guidance(Controller):
         Angle from the ground velocity to the reference point at the last step [rad].
     reference_point : ndarray (2,)
         The L1 reference point of the last step [m].
+    record : dict
+        Per-step values for the simulator's ``SimResult.extras``: ``"l1_m"`` (L1
+        distance [m]), ``"eta"`` [rad], ``"wind"`` (estimate, (2,) [m/s]).
     """
 
     def __init__(self, trajectory: Trajectory, limits: Limits = Limits(), Te: float = 0.01,
                  settings: L1Settings = L1Settings()) -> None:
         if not isinstance(trajectory, Trajectory):
-            raise ScenarioError(f"trajectory: expected a flatmpc.Trajectory, got {type(trajectory).__name__}")
+            raise ScenarioError(f"trajectory: expected a flatmpc.Trajectory, "
+                                f"got {type(trajectory).__name__}")
         if not isinstance(limits, Limits):
             raise ScenarioError(f"limits: expected a flatmpc.Limits, got {type(limits).__name__}")
         if not isinstance(settings, L1Settings):
@@ -204,7 +217,8 @@ class L1Guidance(Controller):
         self.limits = limits
         self.settings = settings
         self.closest = ClosestPoint(trajectory, window_s=settings.window_s,
-                                    table_dt=settings.table_dt)
+                                    table_dt=min(settings.table_dt, settings.window_s),
+                                    initial_window_s=settings.initial_window_s)
         va = (settings.airspeed if settings.airspeed is not None
               else 0.5 * (limits.airspeed_min + limits.airspeed_max))
         self.airspeed_cmd = min(max(va, limits.airspeed_min), limits.airspeed_max)
@@ -221,6 +235,7 @@ class L1Guidance(Controller):
         self.l1_distance = float("nan")
         self.eta = float("nan")
         self.reference_point = np.full(2, np.nan)
+        self.record: dict[str, object] = {}
         self._tau = trajectory.t0
         self._u = np.array([self.airspeed_cmd, 0.0])
         self._prev: tuple[float, float, float, float, float] | None = None
@@ -232,7 +247,8 @@ class L1Guidance(Controller):
         y0 = np.asarray(y0, float)
         u0 = np.asarray(u0, float)
         if y0.shape != (6,):
-            raise ScenarioError(f"y0: expected shape (6,) = (x, y, psi, h, v_a, phi), got {y0.shape}")
+            raise ScenarioError(f"y0: expected shape (6,) = (x, y, psi, h, v_a, phi), "
+                                f"got {y0.shape}")
         if u0.shape != (2,) or not np.all(np.isfinite(u0)):
             raise ScenarioError(f"u0: expected 2 finite numbers (v_a, phi), got {u0!r}")
         self._tau = self.closest.reset(y0[:2])
@@ -251,7 +267,8 @@ class L1Guidance(Controller):
         if not (math.isfinite(px) and math.isfinite(py) and math.isfinite(psi)
                 and math.isfinite(va) and va > 0.0):
             # hold the last command (within the rate limits by construction)
-            self.info = StepInfo(tau=self._tau, tau_c=self._tau, solve_s=time.perf_counter() - t_start,
+            self.info = StepInfo(tau=self._tau, tau_c=self._tau,
+                                 solve_s=time.perf_counter() - t_start,
                                  status=SolverStatus.BAD_MEASUREMENT)
             return self._u.copy()
         c, s = math.cos(psi), math.sin(psi)
@@ -312,6 +329,7 @@ class L1Guidance(Controller):
 
         self.l1_distance, self.eta = l1, eta
         self.reference_point = np.array([rx, ry])
+        self.record = {"l1_m": l1, "eta": eta, "wind": self.wind_estimate}
         self.info = StepInfo(tau=tau, tau_c=tau, alpha=1.0, cell=-1,
                              solve_s=time.perf_counter() - t_start,
                              status=SolverStatus.NO_SOLVER, horizon=0)

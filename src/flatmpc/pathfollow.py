@@ -129,7 +129,8 @@ class ClosestPoint:
                  initial_window_s: float | None = None, tol: float = 1e-7,
                  max_iter: int = 8) -> None:
         if not isinstance(trajectory, Trajectory):
-            raise ScenarioError(f"trajectory: expected a flatmpc.Trajectory, got {type(trajectory).__name__}")
+            raise ScenarioError(f"trajectory: expected a flatmpc.Trajectory, "
+                                f"got {type(trajectory).__name__}")
         self.trajectory = trajectory
         self.window_s = _positive("window_s", window_s)
         self.table_dt = _positive("table_dt", table_dt)

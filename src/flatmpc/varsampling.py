@@ -57,7 +57,8 @@ _RULES = ("cumulative", "mean")
 
 
 def _pos(name: str, v: object) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float, np.floating)) or not math.isfinite(v) or v <= 0:
+    if (isinstance(v, bool) or not isinstance(v, (int, float, np.floating))
+            or not math.isfinite(v) or v <= 0):
         raise ScenarioError(f"{name}: expected a finite number > 0, got {v!r}")
     return float(v)
 
@@ -167,7 +168,8 @@ def alpha_linearization(system: FlatSystem, x_j: np.ndarray, u_j: np.ndarray, Te
     if x.ndim != 2 or x.shape[1] != system.n_x:
         raise ScenarioError(f"x_j: expected shape (n, {system.n_x}), got {np.shape(x_j)}")
     if u.shape != (x.shape[0], system.n_u):
-        raise ScenarioError(f"u_j: expected shape ({x.shape[0]}, {system.n_u}), got {np.shape(u_j)}")
+        raise ScenarioError(f"u_j: expected shape ({x.shape[0]}, {system.n_u}), "
+                            f"got {np.shape(u_j)}")
     aj = np.broadcast_to(np.asarray(alpha_j, float), (x.shape[0],))
     if not np.all(np.isfinite(aj)) or np.any(aj <= 0):
         raise ScenarioError(f"alpha_j: expected finite values > 0, got {alpha_j!r}")
@@ -226,7 +228,7 @@ def bilinear_step(system: FlatSystem, x: np.ndarray, u: np.ndarray, alpha: float
 
 def virtual_times(tau_c: float, alpha: float | np.ndarray, Te: float, n: int | None = None,
                   tf: float | None = None) -> np.ndarray:
-    """Virtual times of the prediction stages, (8.34): ``τ_0 = τ_c``, ``τ_{s+1} = τ_s + α_s Te``.
+    """Virtual times of the prediction stages (8.34): ``τ_0 = τ_c``, ``τ_{s+1} = τ_s + α_s·Te``.
 
     Parameters
     ----------
