@@ -22,6 +22,12 @@ The window bounds how far τ may move in one step. It is what keeps a path that 
 itself (a figure-eight) from making τ jump to a later pass: choose ``window_s`` shorter
 than the virtual time between two passes through the same place and longer than the
 largest advance of τ between two updates (``Te·(V + W)/V_ref``, a few ``Te``).
+The window bounds one step, not the rate: where the distance decreases all along the
+window (a vehicle far off the path, or far ahead of τ), τ goes to the window's end and
+the next step continues from there — a descent, up to ``window_s`` per step, to the
+first local minimum ahead. Near the path that minimum is the current pass; a vehicle
+hundreds of metres off a self-crossing path can still slide to a later pass if the
+distance keeps decreasing all the way to it.
 
 The first search, :meth:`ClosestPoint.reset`, is *global* over
 ``[t_start, t_start + initial_window_s]`` (the whole reference by default): a vehicle
