@@ -71,14 +71,12 @@ from typing import IO, Any
 
 import numpy as np
 
+from .commands.simulate import run_case as _run_case  # where one case is flown (may move)
 from .errors import ScenarioError, SimulationError
 from .metrics import Metrics
 from .scenario import Scenario
 from .trajectory import Trajectory
 from .wind import Wind
-
-# The single place that names where one case is flown (may move to flatmpc.runner).
-from .commands.simulate import run_case as _run_case  # noqa: E402
 
 __all__ = [
     "GUST_PRESETS", "GRID_OFFSETS", "PARAM_COLUMNS", "METRIC_COLUMNS", "COLUMNS",
@@ -166,7 +164,7 @@ def parse_grid(text: str, option: str = "grid") -> tuple[float, ...]:
             raise ScenarioError(f"{option}: expected a step > 0 in {item!r}, got {s:g}")
         if b < a:
             raise ScenarioError(f"{option}: expected stop >= start in {item!r}")
-        n = int(math.floor((b - a) / s + 1e-9)) + 1
+        n = math.floor((b - a) / s + 1e-9) + 1
         if n + len(vals) > _MAX_VALUES:
             raise ScenarioError(f"{option}: {item!r} expands to {n} values, more than {_MAX_VALUES}")
         # a + i*s rounded to 12 significant digits: 0:1:0.1 gives 0.3, not 0.30000000000000004
@@ -613,7 +611,11 @@ def _trajectory(data: dict[str, Any]) -> Trajectory:
     traj = _TRAJ_CACHE.get(key)
     if traj is None:
         _TRAJ_CACHE.clear()
-        traj = _TRAJ_CACHE[key] = Trajectory.from_dict(data)
+        # own, writeable, contiguous copies: Dask may hand over read-only buffers, which
+        # SciPy's B-spline routines reject
+        own = {k: (np.array(v, copy=True, order="C") if isinstance(v, np.ndarray) else v)
+               for k, v in data.items()}
+        traj = _TRAJ_CACHE[key] = Trajectory.from_dict(own)
     return traj
 
 
@@ -641,7 +643,7 @@ def execute(run: Run, scenario: Scenario, trajectory: dict[str, Any] | Trajector
             _, met = fly(run, scenario, traj)
         row.update(met.to_dict())
         row["status"], row["error"] = "ok", ""
-    except Exception as e:  # noqa: BLE001  -- a failed run is a result, not a crash
+    except Exception as e:  # noqa: BLE001 - a failed run is a result, not a crash
         row["status"], row["error"] = "failed", _one_line(e)
     row["run_wall_s"] = time.perf_counter() - t0
     return row
@@ -791,7 +793,7 @@ class RunTable:
         """Close the file (releases the lock)."""
         self._f.close()
 
-    def __enter__(self) -> "RunTable":
+    def __enter__(self) -> RunTable:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -874,7 +876,7 @@ def _local_pool(runs: Sequence[Run], payload: tuple[Scenario, dict[str, Any]],
             except BrokenProcessPool as e:
                 raise SimulationError(f"a worker process died ({e}); the finished runs are saved, "
                                       f"start the sweep again to fly the others") from None
-            except Exception as e:  # noqa: BLE001  -- e.g. a run that cannot be pickled
+            except Exception as e:  # noqa: BLE001 - e.g. a run that cannot be pickled
                 yield futs[f], e
     finally:
         ex.shutdown(wait=False, cancel_futures=True)
