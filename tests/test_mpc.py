@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from types import SimpleNamespace
-
 import numpy as np
 import osqp
 import pytest
@@ -47,7 +45,7 @@ def random_problem(rng, N=6, nx=3, nu=2):
     return A, B, d, xr, ur, x0, Q, R, P
 
 
-def dense_lq(A, B, d, xr, ur, x0, Q, R, P):
+def dense_lq(A, B, d, xr, ur, x0, Q, R, P, S=None, S1=None, u_prev=None):
     """Equality-constrained QP solved through its KKT system (independent of the MPC)."""
     N, nx, nu = B.shape
     nz = N * nx + N * nu
@@ -60,6 +58,22 @@ def dense_lq(A, B, d, xr, ur, x0, Q, R, P):
         H[o:o + nu, o:o + nu] = 2 * np.diag(R)
     zr = np.concatenate([xr[1:].ravel(), ur.ravel()])
     g = -H @ zr
+    if S is not None:       # Σ ‖u_k − u_{k−1}‖²_S + ‖u_0 − u_prev‖²_S1 as D u − e
+        D = np.zeros((N * nu, nz))
+        e = np.zeros(N * nu)
+        w = np.zeros(N * nu)
+        for k in range(N):
+            for i in range(nu):
+                r = k * nu + i
+                D[r, N * nx + k * nu + i] = 1.0
+                if k == 0:
+                    e[r] = u_prev[i]
+                    w[r] = S1[i]
+                else:
+                    D[r, N * nx + (k - 1) * nu + i] = -1.0
+                    w[r] = S[i]
+        H = H + 2 * D.T @ (w[:, None] * D)
+        g = g - 2 * D.T @ (w * e)
     E = np.zeros((N * nx, nz))
     e = np.zeros(N * nx)
     for k in range(N):
@@ -86,6 +100,20 @@ def test_without_active_constraints_equals_the_finite_horizon_lq_solution():
         np.testing.assert_allclose(sol.u, U, atol=LQ_TOL)
         np.testing.assert_allclose(sol.x[1:], X, atol=LQ_TOL)
         np.testing.assert_allclose(sol.x[0], x0, atol=0)
+
+
+def test_input_rate_penalty_equals_the_dense_solution():
+    rng = np.random.default_rng(11)
+    for _ in range(3):
+        A, B, d, xr, ur, x0, Q, R, P = random_problem(rng)
+        S, S1 = rng.uniform(0.5, 5, 2), rng.uniform(0.5, 5, 2)
+        u_prev = rng.normal(size=2)
+        mpc = LinearMPC(3, 2, 6, Q, R, [-1e3] * 2, [1e3] * 2, P=P, du_weight=S, du_weight_first=S1,
+                        osqp_settings=TIGHT)
+        sol = mpc.solve(x0, u_prev, A, B, d, xr, ur)
+        X, U = dense_lq(A, B, d, xr, ur, x0, Q, R, P, S, S1, u_prev)
+        np.testing.assert_allclose(sol.u, U, atol=LQ_TOL)
+        np.testing.assert_allclose(sol.x[1:], X, atol=LQ_TOL)
 
 
 def test_terminal_weight_update_and_default():
@@ -178,10 +206,9 @@ def test_matrix_values_are_updated_only_when_the_model_changes(monkeypatch):
 
 
 def _fail(n):
-    return lambda raise_error=False: SimpleNamespace(
-        x=np.full(n, np.nan), y=None,
-        info=SimpleNamespace(status_val=osqp.SolverStatus.OSQP_MAX_ITER_REACHED,
-                             status="maximum iterations reached", iter=4000))
+    """An OSQP run that stops at its iteration limit with a garbage iterate."""
+    return lambda: (int(osqp.SolverStatus.OSQP_MAX_ITER_REACHED), np.full(n, np.nan), 4000,
+                    "maximum iterations reached")
 
 
 def test_injected_solver_failure_triggers_the_documented_fallback(monkeypatch):
@@ -193,7 +220,7 @@ def test_injected_solver_failure_triggers_the_documented_fallback(monkeypatch):
     ok = mpc.solve(x0, ur[0], A, B, d, xr, ur)
     assert ok.status == SolverStatus.OK
     plan = ok.u.copy()
-    monkeypatch.setattr(mpc._solver, "solve", _fail(mpc.n_var))
+    monkeypatch.setattr(mpc, "_osqp_solve", _fail(mpc.n_var))
     u_prev = ok.u[0]
     seen = []
     for _ in range(10):
@@ -220,7 +247,7 @@ def test_fallback_without_a_plan_uses_the_reference_input(monkeypatch):
     rng = np.random.default_rng(8)
     A, B, d, xr, ur, x0, Q, R, P = random_problem(rng)
     mpc = LinearMPC(3, 2, 6, Q, R, [-2, -2], [2, 2])
-    monkeypatch.setattr(mpc._solver, "solve", _fail(mpc.n_var))
+    monkeypatch.setattr(mpc, "_osqp_solve", _fail(mpc.n_var))
     sol = mpc.solve(x0, ur[0], A, B, d, xr, ur)
     assert sol.status == SolverStatus.FALLBACK_REF
     np.testing.assert_allclose(sol.u[0], np.clip(ur[0], -2, 2))
@@ -273,10 +300,13 @@ def test_wind_timing_keeps_the_airspeed_feasible_and_is_identity_without_wind():
     sg, sl = timing.rate(tau)
     assert np.all(sg <= 1.0) and sg.min() < 0.9
     _, u = samp.reference(tau, w, sg, sl)
-    assert np.all(u[:, 0] <= lim.airspeed_max * 0.98 + 0.05)
-    # the rate of σ respects its share of the airspeed-rate limit
-    slope_t = np.abs(np.diff(timing.sigma)) / samp.h
-    assert slope_t.max() <= 0.5 * lim.airspeed_rate / 24.0 + 1e-9
+    assert np.all(u[:, 0] <= lim.airspeed_max * 0.98 + 0.02)
+    np.testing.assert_allclose(u[:, 0], np.interp(tau, samp.t0 + samp.h * np.arange(samp.n),
+                                                   timing.airspeed), atol=0.02)
+    # the re-timed airspeed changes no faster than its share of the rate limit (in real time)
+    t_of_tau = np.interp(tau, timing._tau, timing._t)
+    rate = np.abs(np.diff(u[:, 0])) / np.diff(t_of_tau)
+    assert rate.max() <= 0.8 * lim.airspeed_rate + 0.01
     # advancing by dt then by -dt is the identity
     t1 = timing.advance(10.0, 3.0)
     assert float(timing.advance(t1, -3.0)) == pytest.approx(10.0, abs=1e-9)

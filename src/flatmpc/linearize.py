@@ -44,6 +44,7 @@ from scipy.spatial import cKDTree
 
 from .errors import ScenarioError, SolverError
 from .flat import FlatSystem
+from .models.uav3dof import UAV3DOF
 from .trajectory import Trajectory
 
 __all__ = [
@@ -57,7 +58,39 @@ METHODS = ("euler", "rk4")
 #: Dimension of the wind vector ``d = (d_x, d_y)`` passed to ``FlatSystem.dynamics``.
 WIND_DIM = 2
 
+_TWO_PI = 2.0 * np.pi
 _FD_STEP_D = 1e-4   # m/s, wind finite-difference step (f is affine in d for the UAV)
+
+
+def _plain_uav(system: FlatSystem) -> bool:
+    """True for the built-in UAV with its own dynamics and maps (closed-form fast paths)."""
+    t = type(system)
+    return (isinstance(system, UAV3DOF) and t.dynamics is UAV3DOF.dynamics
+            and t.state is UAV3DOF.state and t.input is UAV3DOF.input)
+
+
+def _uav_step(system: UAV3DOF, x: np.ndarray, u: np.ndarray, dt: float, method: str,
+              d: np.ndarray | None) -> np.ndarray:
+    """``f^d`` of (8.35) in closed form: with the input held, ``Ψ`` grows linearly, so RK4's
+    four stages reduce to Simpson's rule on the heading (identical to the generic RK4)."""
+    va = u[..., 0]
+    psi = x[..., 2]
+    r = system.g * np.tan(u[..., 1]) / va
+    out = np.empty(np.broadcast_shapes(x.shape, u.shape[:-1] + (3,)))
+    if method == "euler":
+        out[..., 0] = x[..., 0] + dt * va * np.cos(psi)
+        out[..., 1] = x[..., 1] + dt * va * np.sin(psi)
+    else:
+        pm = psi + 0.5 * dt * r
+        pe = psi + dt * r
+        k = dt / 6.0 * va
+        out[..., 0] = x[..., 0] + k * (np.cos(psi) + 4.0 * np.cos(pm) + np.cos(pe))
+        out[..., 1] = x[..., 1] + k * (np.sin(psi) + 4.0 * np.sin(pm) + np.sin(pe))
+    out[..., 2] = psi + dt * r
+    if d is not None:
+        out[..., 0] += dt * d[0]
+        out[..., 1] += dt * d[1]
+    return out
 
 
 def _check_method(method: str) -> None:
@@ -100,6 +133,8 @@ def discretize(system: FlatSystem, x: np.ndarray, u: np.ndarray, dt: float,
     dt = _check_dt(dt)
     x = np.asarray(x, float)
     u = np.asarray(u, float)
+    if _plain_uav(system):
+        return _uav_step(system, x, u, dt, method, d)  # type: ignore[arg-type]
     f = system.dynamics
     if method == "euler":
         return x + dt * f(x, u, d)
@@ -266,7 +301,24 @@ def air_relative_reference(system: FlatSystem, flags: np.ndarray, wind: np.ndarr
     u : ndarray (n_t, n_u)
     """
     fl = flags[: system.q + 1]
-    if wind is not None and np.any(np.asarray(wind) != 0.0):
+    has_wind = wind is not None and bool(np.any(np.asarray(wind) != 0.0))
+    if psi_branch is not None and _plain_uav(system):
+        # closed form of (8.36)–(8.37) with ż − w, heading pinned to the given branch
+        zd, zdd = fl[1], fl[2]
+        vx = zd[:, 0] - wind[0] if has_wind else zd[:, 0]       # type: ignore[index]
+        vy = zd[:, 1] - wind[1] if has_wind else zd[:, 1]       # type: ignore[index]
+        m = vx.shape[0]
+        x = np.empty((m, 3))
+        u = np.empty((m, 2))
+        x[:, 0] = fl[0][:, 0]
+        x[:, 1] = fl[0][:, 1]
+        psi = np.arctan2(vy, vx)
+        x[:, 2] = psi + _TWO_PI * np.round((psi_branch[:, 2] - psi) / _TWO_PI)
+        v = np.hypot(vx, vy)
+        u[:, 0] = v
+        u[:, 1] = np.arctan((zdd[:, 1] * vx - vy * zdd[:, 0]) / (system.g * v))  # type: ignore[attr-defined]
+        return x, u
+    if has_wind:
         if system.n_z != WIND_DIM:
             raise ScenarioError(
                 f"wind: wind-aware flat maps need a horizontal-position flat output (n_z = 2), "
@@ -369,6 +421,10 @@ class LinearizationTable:
         self.input_scale = us
         self._angle = np.zeros(nx, bool)
         self._angle[list(sys_.angle_states)] = True
+        self._ia = np.flatnonzero(self._angle)
+        self._ib = np.flatnonzero(~self._angle)
+        self._sa = ss[self._ia]
+        self._sb = ss[self._ib]
         if self.n_lin == 1:
             self.arc = np.array([0.5 * trajectory.length])
         else:
@@ -424,11 +480,14 @@ class LinearizationTable:
         """Scaled features ``(m, n_features)`` of pairs ``x (m, n_x)``, ``u (m, n_u)``."""
         x = np.atleast_2d(x)
         u = np.atleast_2d(u)
-        ang = self._angle
-        L = self.state_scale[ang]
-        xa = x[:, ang]
-        return np.concatenate([x[:, ~ang] * self.state_scale[~ang], L * np.cos(xa), L * np.sin(xa),
-                               u * self.input_scale], axis=1)
+        na, nx = self._ia.size, self._ib.size
+        out = np.empty((x.shape[0], nx + 2 * na + u.shape[1]))
+        np.multiply(x[:, self._ib], self._sb, out=out[:, :nx])
+        xa = x[:, self._ia]
+        np.multiply(np.cos(xa), self._sa, out=out[:, nx:nx + na])
+        np.multiply(np.sin(xa), self._sa, out=out[:, nx + na:nx + 2 * na])
+        np.multiply(u, self.input_scale, out=out[:, nx + 2 * na:])
+        return out
 
     def select(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """Voronoi cell (8.15)–(8.16) of each pair: index of the nearest point, shape ``(m,)``."""

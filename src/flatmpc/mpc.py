@@ -17,7 +17,8 @@ Decision variables are deviations from the reference, ``δx_k = x_k − x_k^ref`
 softened state boxes, so that OSQP's absolute tolerances are meaningful whatever the
 magnitude of the positions. The problem solved is
 
-    min  Σ_{k=1}^{N−1} ‖δx_k‖²_Q + ‖δx_N‖²_P + Σ_{k=0}^{N−1} ‖δu_k‖²_R + ρ Σ s + ρ₂ Σ s²
+    min  Σ_{k=1}^{N−1} ‖δx_k‖²_Q + ‖δx_N‖²_P + Σ_{k=0}^{N−1} ‖δu_k‖²_R
+         + ‖u_0 − u_prev‖²_{S₁} + Σ_{k=1}^{N−1} ‖u_k − u_{k−1}‖²_S + ρ Σ s + ρ₂ Σ s²
     s.t. δx_{k+1} = A_k δx_k + B_k δu_k + c_k,   c_k = A_k x_k^ref + B_k u_k^ref + d_k − x_{k+1}^ref
          δx_0 = x_p − x_0^ref   (angle errors wrapped to (−π, π])
          u_min ≤ u_k ≤ u_max
@@ -74,7 +75,8 @@ DEFAULT_OSQP: dict[str, Any] = {
     "check_termination": 10,
 }
 
-_OK = (osqp.SolverStatus.OSQP_SOLVED, osqp.SolverStatus.OSQP_SOLVED_INACCURATE)
+_SOLVED = int(osqp.SolverStatus.OSQP_SOLVED)
+_OK = (_SOLVED, int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE))
 _TWO_PI = 2.0 * np.pi
 
 
@@ -100,6 +102,21 @@ def _vecarg(name: str, v: Any, n: int, *, allow_inf: bool = False, default: floa
     if lo is not None and np.any(a < lo):
         raise ScenarioError(f"{name}: expected values >= {lo}, got {a.tolist()}")
     return a
+
+
+def _stagearg(name: str, v: Any, rows: int, n: int, *, allow_inf: bool, default: float) -> np.ndarray:
+    """``(n,)`` or ``(rows, n)`` → ``(rows, n)`` (per-stage values), validated, >= 0."""
+    if v is None:
+        return np.full((rows, n), float(default))
+    a = np.asarray(v, float)
+    if a.ndim <= 1:
+        return np.tile(_vecarg(name, a, n, allow_inf=allow_inf, lo=0.0), (rows, 1))
+    if a.shape != (rows, n):
+        raise ScenarioError(f"{name}: expected {n} numbers or a ({rows}, {n}) array, got shape {a.shape}")
+    bad = np.isnan(a) if allow_inf else ~np.isfinite(a)
+    if np.any(bad) or np.any(a < 0):
+        raise ScenarioError(f"{name}: expected numbers >= 0, got {a.tolist()}")
+    return a.copy()
 
 
 @dataclass(frozen=True)
@@ -156,8 +173,13 @@ class LinearMPC:
         changed per call (``solve(..., P=...)``); its structure is a dense block.
     du_first : array_like (n_u,), optional
         Largest ``|u_0 − u_prev|`` per input (``inf`` = none). Default none.
-    du_stage : array_like (n_u,), optional
-        Largest ``|u_k − u_{k−1}|``, ``k >= 1``, per input (``inf`` = none). Default none.
+    du_stage : array_like (n_u,) or (N − 1, n_u), optional
+        Largest ``|u_k − u_{k−1}|``, ``k >= 1``, per input (``inf`` = none), the same for
+        every stage or per stage (row ``k − 1``). Default none.
+    du_weight : array_like (n_u,) or (N − 1, n_u), optional
+        Weights ``S`` of ``Σ_{k≥1} ‖u_k − u_{k−1}‖²_{S_k}`` (default 0), uniform or per stage.
+    du_weight_first : array_like (n_u,), optional
+        Weights ``S₁`` of ``‖u_0 − u_prev‖²_{S₁}`` (default 0).
     x_min, x_max : array_like (n_x,), optional
         Soft state box (``±inf`` where none); default none.
     slack_weight : float, optional
@@ -170,9 +192,9 @@ class LinearMPC:
         States that are angles: their errors are wrapped to (−π, π] (the measurement is
         moved by ``2πk`` to the branch of ``x_ref[0]``; the model must be given on that
         branch). Do not put box constraints on them.
-    steps_per_stage : float
-        Calls to :meth:`solve` per prediction stage (``dt_pred / Te``); used by the
-        fallback to shift the last plan in time.
+    steps_per_stage : float or array_like (N,)
+        Calls to :meth:`solve` per prediction stage (``dt_pred / Te``), uniform or per
+        stage; used by the fallback to shift the last plan in time.
     osqp_settings : dict, optional
         Overrides of :data:`DEFAULT_OSQP`.
 
@@ -185,9 +207,10 @@ class LinearMPC:
 
     def __init__(self, n_x: int, n_u: int, horizon: int, Q: Any, R: Any, u_min: Any, u_max: Any,
                  *, P: Any = None, du_first: Any = None, du_stage: Any = None,
+                 du_weight: Any = None, du_weight_first: Any = None,
                  x_min: Any = None, x_max: Any = None, slack_weight: float | None = None,
                  slack_quad: float = 1.0, angle_states: tuple[int, ...] = (),
-                 steps_per_stage: float = 1.0, osqp_settings: dict[str, Any] | None = None) -> None:
+                 steps_per_stage: Any = 1.0, osqp_settings: dict[str, Any] | None = None) -> None:
         for name, v, lo in (("n_x", n_x, 1), ("n_u", n_u, 1), ("horizon", horizon, 1)):
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
                 raise ScenarioError(f"{name}: expected an integer >= {lo}, got {v!r}")
@@ -203,23 +226,29 @@ class LinearMPC:
             raise ScenarioError(f"u_min, u_max: expected u_min <= u_max, got {self.u_min.tolist()}, "
                                 f"{self.u_max.tolist()}")
         self.du_first = _vecarg("du_first", du_first, nu, allow_inf=True, default=np.inf, lo=0.0)
-        self.du_stage = _vecarg("du_stage", du_stage, nu, allow_inf=True, default=np.inf, lo=0.0)
+        self.du_stage = _stagearg("du_stage", du_stage, max(N - 1, 0), nu, allow_inf=True, default=np.inf)
+        self.du_weight = _stagearg("du_weight", du_weight, max(N - 1, 0), nu, allow_inf=False, default=0.0)
+        self.du_weight_first = _vecarg("du_weight_first", du_weight_first, nu, default=0.0, lo=0.0)
         self.x_min = _vecarg("x_min", x_min, nx, allow_inf=True, default=-np.inf)
         self.x_max = _vecarg("x_max", x_max, nx, allow_inf=True, default=np.inf)
         if np.any(self.x_min > self.x_max):
             raise ScenarioError("x_min, x_max: expected x_min <= x_max")
         wmax = max(float(self.Q.max()), float(self.R.max()))
         slack_weight = 1e3 * wmax if slack_weight is None else slack_weight
-        for name, v in (("slack_weight", slack_weight), ("slack_quad", slack_quad),
-                        ("steps_per_stage", steps_per_stage)):
+        sps = np.broadcast_to(np.asarray(steps_per_stage, float), (N,)).copy() \
+            if np.ndim(steps_per_stage) <= 1 and np.size(steps_per_stage) in (1, N) else None
+        if sps is None or np.any(~np.isfinite(sps)) or np.any(sps <= 0):
+            raise ScenarioError(f"steps_per_stage: expected a number > 0 or {N} of them, got {steps_per_stage!r}")
+        for name, v in (("slack_weight", slack_weight), ("slack_quad", slack_quad)):
             if not np.isfinite(v) or v <= 0:
                 raise ScenarioError(f"{name}: expected a finite number > 0, got {v!r}")
         self.angle_states = tuple(int(i) for i in angle_states)
         if any(i < 0 or i >= nx for i in self.angle_states):
             raise ScenarioError(f"angle_states: expected indices in [0, {nx}), got {angle_states!r}")
-        self.steps_per_stage = float(steps_per_stage)
+        self.steps_per_stage = sps
+        self._stage_ends = np.cumsum(sps)       # solves elapsed at the end of each stage
         self._ang = np.array(self.angle_states, int)
-        self._rate_idx = np.flatnonzero(np.isfinite(self.du_stage))
+        self._rate_idx = np.flatnonzero(np.any(np.isfinite(self.du_stage), axis=0))
         self._soft_idx = np.flatnonzero(np.isfinite(self.x_min) | np.isfinite(self.x_max))
         P0 = np.diag(self.Q) if P is None else self._check_P(P)
         self._scale = 1.0 / max(float(self.Q.max()), float(self.R.max()))
@@ -274,19 +303,34 @@ class LinearMPC:
             pr.append(col)
             pc.append(col)
             pv.append(np.full(N * ns, 2.0 * self._slack_q))
+        # input-rate penalty: S1 (u_0 − u_prev)² + Σ_{k≥1} S (u_k − u_{k−1})²
+        S, S1 = self.du_weight, self.du_weight_first
+        for i in range(nu):
+            col = ou + np.arange(N) * nu + i
+            diag = np.zeros(N)
+            diag[0] += S1[i]
+            if N > 1:
+                diag[1:] += S[:, i]
+                diag[:-1] += S[:, i]
+            if np.any(diag):
+                pr.append(col)
+                pc.append(col)
+                pv.append(2.0 * diag)
+            if N > 1 and np.any(S[:, i] > 0):
+                pr.append(col[:-1])
+                pc.append(col[1:])
+                pv.append(-2.0 * S[:, i])
         rows = np.concatenate(pr)
         cols = np.concatenate(pc)
-        labels = np.arange(1, rows.size + 1, dtype=float)
-        Pcsc = sp.coo_matrix((labels, (rows, cols)), shape=(nvar, nvar)).tocsc()
-        Pcsc.sort_indices()
-        perm = np.empty(rows.size, int)
-        perm[Pcsc.data.astype(int) - 1] = np.arange(rows.size)
         vals = np.concatenate(pv)
-        n_before = sum(a.size for a in pv[:nx])
-        self._p_term_pos = perm[n_before:n_before + iu.size]
+        vals[np.isnan(vals)] = 0.0
+        Pcsc = sp.coo_matrix((vals, (rows, cols)), shape=(nvar, nvar)).tocsc()   # sums duplicates
+        Pcsc.sort_indices()
+        tr_, tc_ = base + iu, base + ju
+        self._p_term_pos = np.array([Pcsc.indptr[c] + np.searchsorted(
+            Pcsc.indices[Pcsc.indptr[c]:Pcsc.indptr[c + 1]], r) for r, c in zip(tr_, tc_)], int)
         self._p_term_iu, self._p_term_ju = iu, ju
-        self._Px = np.empty(rows.size)
-        self._Px[perm] = vals
+        self._Px = np.array(Pcsc.data, float)
         self._Px[self._p_term_pos] = 2.0 * P0[iu, ju]
         self._Px *= self._scale
         self._P_term = P0.copy()
@@ -294,6 +338,10 @@ class LinearMPC:
         q = np.zeros(nvar)
         if ns:
             q[os_:] = self._slack_w * self._scale
+        self._q = q
+        self._q_u = q[ou:ou + N * nu].reshape(N, nu)      # view: rate-penalty linear terms
+        self._has_rate_cost = bool(np.any(S > 0) or np.any(S1 > 0))
+        self._has_stage_rate_cost = bool(np.any(S > 0))
         # ---- constraints --------------------------------------------------------------
         ar: list[np.ndarray] = []
         ac: list[np.ndarray] = []
@@ -382,8 +430,22 @@ class LinearMPC:
         # per-step work buffers (no allocation of matrices in the hot path)
         self._A = np.full((N, nx, nx), np.nan)
         self._B = np.full((N, nx, nu), np.nan)
-        self._c = np.empty((N, nx))
-        self._d = np.zeros((N, nx))
+        self._AB = np.zeros((N, nx, nx + nu))
+        self._xu = np.empty((N, nx + nu))
+        self._n_xu = N * (nx + nu)
+        self._l_dyn = self._l[self._r_dyn].reshape(N, nx)
+        self._u_dyn = self._u[self._r_dyn].reshape(N, nx)
+        self._lb = self._l[self._r_box].reshape(N, nu)
+        self._ub = self._u[self._r_box].reshape(N, nu)
+        nrr = self._rate_idx.size
+        self._rate_all = bool(N > 1 and nrr == nu)
+        self._l_rate = self._l[self._r_rate].reshape(max(N - 1, 0), nrr)
+        self._u_rate = self._u[self._r_rate].reshape(max(N - 1, 0), nrr)
+        self._neg_ds = np.maximum(-self.du_stage[:, self._rate_idx], -1e30)
+        self._pos_ds = np.minimum(self.du_stage[:, self._rate_idx], 1e30)
+        self._s1 = 2.0 * self._scale * self.du_weight_first
+        self._s = 2.0 * self._scale * self.du_weight
+        self._cres = np.zeros((N, nx))
         self._tmp = np.empty((N, nx, 1))
         self._negA = np.empty((max(N - 1, 0), nx, nx))
         self._negB = np.empty((N, nx, nu))
@@ -395,9 +457,6 @@ class LinearMPC:
         self._since = 0
         self._solver.warm_start(x=np.zeros(self.n_var), y=np.zeros(self.n_con))
 
-    def _count(self, status: int) -> None:
-        self.status_counts[status] = self.status_counts.get(status, 0) + 1
-
     # --- the step ----------------------------------------------------------------------------
     def stage0_bounds(self, u_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Bounds of the command ``u_0``: the box intersected with ``u_prev ± du_first``."""
@@ -405,8 +464,9 @@ class LinearMPC:
         return (np.maximum(self.u_min, up - self.du_first), np.minimum(self.u_max, up + self.du_first))
 
     def solve(self, x0: np.ndarray, u_prev: np.ndarray, A: np.ndarray, B: np.ndarray,
-              d: np.ndarray, x_ref: np.ndarray, u_ref: np.ndarray, P: np.ndarray | None = None,
-              model_changed: bool | None = None) -> MPCSolution:
+              d: np.ndarray | None, x_ref: np.ndarray, u_ref: np.ndarray,
+              P: np.ndarray | None = None, model_changed: bool | None = None,
+              c: np.ndarray | None = None) -> MPCSolution:
         """Solve the QP for one control step.
 
         Parameters
@@ -417,7 +477,7 @@ class LinearMPC:
             Previously applied input (reference of the rate limit on ``u_0``).
         A : ndarray (N, n_x, n_x)
         B : ndarray (N, n_x, n_u)
-        d : ndarray (N, n_x)
+        d : ndarray (N, n_x) or None
             Stage models ``x_{k+1} = A_k x_k + B_k u_k + d_k``.
         x_ref : ndarray (N + 1, n_x)
             State reference, ``x_ref[0]`` at the current time.
@@ -427,6 +487,10 @@ class LinearMPC:
             New terminal weight (matrix values updated only if it differs).
         model_changed : bool, optional
             Whether ``A`` or ``B`` differ from the previous call; ``None`` compares them.
+        c : ndarray (N, n_x), optional
+            The model's one-step residual along the reference,
+            ``c_k = A_k x_k^ref + B_k u_k^ref + d_k − x_{k+1}^ref``, when the caller has it
+            directly (then ``d`` is not used).
 
         Returns
         -------
@@ -441,6 +505,8 @@ class LinearMPC:
         if model_changed:
             self._A[...] = A
             self._B[...] = B
+            self._AB[:, :, :nx] = A
+            self._AB[:, :, nx:] = B
             if N > 1:
                 np.negative(A[1:], out=self._negA)
                 self._Ax[self._posA] = self._negA
@@ -451,68 +517,94 @@ class LinearMPC:
             self._P_term = self._check_P(P)
             self._Px[self._p_term_pos] = (2.0 * self._scale) * self._P_term[self._p_term_iu, self._p_term_ju]
             upd["Px"] = self._Px
-        # --- vectors --------------------------------------------------------------------
+        # --- vectors (written in place into l, u, q) -----------------------------------------
         dx0 = x0 - x_ref[0]
-        if self._ang.size:
-            dx0[self._ang] = _wrap(dx0[self._ang])
-        c = self._c
-        np.matmul(self._A, x_ref[:-1, :, None], out=self._tmp)
-        c[...] = self._tmp[:, :, 0]
-        np.matmul(self._B, u_ref[:, :, None], out=self._tmp)
-        c += self._tmp[:, :, 0]
-        self._d[...] = d
-        c += d
-        c -= x_ref[1:]
-        c[0] += self._A[0] @ dx0
-        l, u = self._l, self._u
-        l[self._r_dyn] = c.ravel()
-        u[self._r_dyn] = l[self._r_dyn]
-        lb = l[self._r_box].reshape(N, nu)
-        ub = u[self._r_box].reshape(N, nu)
+        for i in self.angle_states:
+            e = dx0[i]
+            if not -np.pi < e <= np.pi:
+                dx0[i] = np.pi - (np.pi - e) % _TWO_PI
+        cd = self._l_dyn                                   # (N, n_x) view of l
+        if c is None:
+            xu = self._xu
+            xu[:, :nx] = x_ref[:-1]
+            xu[:, nx:] = u_ref
+            np.matmul(self._AB, xu[:, :, None], out=self._tmp)
+            np.add(self._tmp[:, :, 0], d, out=cd)
+            cd -= x_ref[1:]
+        else:
+            cd[...] = c
+        self._cres[...] = cd
+        cd[0] += self._A[0] @ dx0
+        self._u_dyn[...] = cd
+        lb, ub = self._lb, self._ub
         np.subtract(self.u_min, u_ref, out=lb)
         np.subtract(self.u_max, u_ref, out=ub)
-        lo0, hi0 = self.stage0_bounds(u_prev)
-        lb[0] = lo0 - u_ref[0]
-        ub[0] = hi0 - u_ref[0]
-        if self._r_rate.stop > self._r_rate.start:
-            dur = (u_ref[1:] - u_ref[:-1])[:, self._rate_idx]
-            ds = self.du_stage[self._rate_idx]
-            l[self._r_rate] = (-ds - dur).ravel()
-            u[self._r_rate] = (ds - dur).ravel()
+        up = np.minimum(np.maximum(u_prev, self.u_min), self.u_max)
+        lo0 = np.maximum(self.u_min, up - self.du_first)
+        hi0 = np.minimum(self.u_max, up + self.du_first)
+        np.subtract(lo0, u_ref[0], out=lb[0])
+        np.subtract(hi0, u_ref[0], out=ub[0])
+        if N > 1 and (self._rate_all or self._has_rate_cost or self._rate_idx.size):
+            dur = u_ref[1:] - u_ref[:-1]
+            if self._rate_all:
+                np.subtract(self._neg_ds, dur, out=self._l_rate)
+                np.subtract(self._pos_ds, dur, out=self._u_rate)
+            elif self._rate_idx.size:
+                dr = dur[:, self._rate_idx]
+                self._l_rate[...] = self._neg_ds - dr
+                self._u_rate[...] = self._pos_ds - dr
         if self._soft_idx.size:
             xr = x_ref[1:, self._soft_idx]
-            u[self._r_up] = (self.x_max[self._soft_idx] - xr).ravel()
-            l[self._r_lo] = (self.x_min[self._soft_idx] - xr).ravel()
-        upd["l"] = l
-        upd["u"] = u
+            self._u[self._r_up] = (self.x_max[self._soft_idx] - xr).ravel()
+            self._l[self._r_lo] = (self.x_min[self._soft_idx] - xr).ravel()
+        if self._has_rate_cost:
+            qu = self._q_u
+            np.multiply(self._s1, u_ref[0] - up, out=qu[0])
+            if N > 1:
+                qu[1:] = 0.0
+                g = self._s * dur
+                qu[1:] += g
+                qu[:-1] -= g
+            upd["q"] = self._q
+        upd["l"] = self._l
+        upd["u"] = self._u
         self._solver.update(**upd)
-        res = self._solver.solve(raise_error=False)
-        st = res.info.status_val
-        sol = res.x
-        if st in _OK and sol is not None and np.all(np.isfinite(sol[: N * (nx + nu)])):
-            dX = sol[: N * nx].reshape(N, nx)
-            dU = sol[N * nx: N * (nx + nu)].reshape(N, nu)
+        st, sol, iters, stxt = self._osqp_solve()
+        if st in _OK and sol is not None and np.isfinite(sol[: self._n_xu]).all():
             xs = np.empty((N + 1, nx))
             xs[0] = x_ref[0] + dx0
-            np.add(x_ref[1:], dX, out=xs[1:])
-            us = u_ref + dU
+            np.add(x_ref[1:], sol[: N * nx].reshape(N, nx), out=xs[1:])
+            us = u_ref + sol[N * nx: self._n_xu].reshape(N, nu)
             np.clip(us[0], lo0, hi0, out=us[0])
-            status = SolverStatus.OK if st == osqp.SolverStatus.OSQP_SOLVED else SolverStatus.INACCURATE
-            self._plan = us.copy()
+            status = SolverStatus.OK if st == _SOLVED else SolverStatus.INACCURATE
+            self._plan = us
             self._since = 0
-            out = MPCSolution(us, xs, status, time.perf_counter() - t_start, int(res.info.iter),
-                              str(res.info.status))
+            out = MPCSolution(us, xs, status, time.perf_counter() - t_start, iters, stxt)
         else:
-            out = self._fallback(x_ref[0] + dx0, lo0, hi0, u_ref, t_start, res)
-        self._count(out.status)
+            out = self._fallback(dx0, x_ref, lo0, hi0, u_ref, t_start, iters, stxt)
+        self.status_counts[out.status] = self.status_counts.get(out.status, 0) + 1
         return out
 
-    def _fallback(self, x0: np.ndarray, lo0: np.ndarray, hi0: np.ndarray, u_ref: np.ndarray,
-                  t_start: float, res: Any) -> MPCSolution:
+    def _osqp_solve(self) -> tuple[int, np.ndarray | None, int, str]:
+        """Run OSQP once: ``(status_val, x, iterations, status text)``.
+
+        Calls the extension object directly when available (the Python wrapper's result
+        namespace costs about as much as the solve itself on these small problems).
+        """
+        core = getattr(self._solver, "_solver", None)
+        if core is not None and hasattr(core, "solution"):
+            core.solve()
+            info = core.info
+            return int(info.status_val), core.solution.x, int(info.iter), ""
+        res = self._solver.solve(raise_error=False)
+        return int(res.info.status_val), res.x, int(res.info.iter), str(res.info.status)
+
+    def _fallback(self, dx0: np.ndarray, x_ref: np.ndarray, lo0: np.ndarray, hi0: np.ndarray,
+                  u_ref: np.ndarray, t_start: float, iters: int, stxt: str) -> MPCSolution:
         N = self.N
         self.failures += 1
         self._since += 1
-        i = int(self._since / self.steps_per_stage + 1e-9)
+        i = int(np.searchsorted(self._stage_ends, self._since + 1e-9, side="right"))
         if self._plan is not None and i < N:
             us = np.concatenate([self._plan[i:], np.repeat(self._plan[-1:], i, axis=0)])
             status = SolverStatus.FALLBACK_SHIFT
@@ -521,15 +613,15 @@ class LinearMPC:
             status = SolverStatus.FALLBACK_REF
         us = np.clip(us, self.u_min, self.u_max)
         us[0] = np.clip(us[0], lo0, hi0)
-        xs = np.empty((N + 1, self.n_x))
-        xs[0] = x0
+        dxs = np.empty((N + 1, self.n_x))
+        dxs[0] = dx0
+        du = us - u_ref
         for k in range(N):      # rare path: predicted states of the fallback inputs
-            xs[k + 1] = self._A[k] @ xs[k] + self._B[k] @ us[k] + self._d[k]
+            dxs[k + 1] = self._A[k] @ dxs[k] + self._B[k] @ du[k] + self._cres[k]
+        xs = x_ref + dxs
         # the warm start of a failed solve is not trusted
         self._solver.warm_start(x=np.zeros(self.n_var), y=np.zeros(self.n_con))
-        info = getattr(res, "info", None)
-        return MPCSolution(us, xs, status, time.perf_counter() - t_start,
-                           int(getattr(info, "iter", 0)), str(getattr(info, "status", "failed")))
+        return MPCSolution(us, xs, status, time.perf_counter() - t_start, iters, stxt or "failed")
 
 
 # --------------------------------------------------------------------------- reference
@@ -572,6 +664,9 @@ class ReferenceSampler:
             fl[0, past] = fl[0, past] + dt * fl[1, past]
             fl[2:, past] = 0.0
         self._flags = fl
+        q1, nz = fl.shape[0], fl.shape[2]
+        self._F = np.ascontiguousarray(np.transpose(fl, (1, 0, 2)).reshape(n, q1 * nz))
+        self._shape = (q1, nz)
         xs = trajectory.state(inside)
         self._branch = xs
         self.n = n
@@ -579,10 +674,12 @@ class ReferenceSampler:
     def flags(self, t: np.ndarray) -> np.ndarray:
         """Interpolated flags ``(q + 1, m, n_z)`` at times ``t (m,)``."""
         s = (np.asarray(t, float) - self.t0) / self.h
-        i = np.clip(np.floor(s).astype(int), 0, self.n - 2)
-        w = np.clip(s - i, 0.0, 1.0)[None, :, None]
-        f = self._flags
-        return f[:, i] * (1.0 - w) + f[:, i + 1] * w
+        i = np.clip(s.astype(int), 0, self.n - 2)
+        w = np.clip(s - i, 0.0, 1.0)[:, None]
+        F = self._F
+        a = F[i]
+        a += (F[i + 1] - a) * w
+        return a.reshape(-1, *self._shape).transpose(1, 0, 2)
 
     def reference(self, t: np.ndarray, wind: np.ndarray | None = None,
                   rate: np.ndarray | None = None,
@@ -600,8 +697,7 @@ class ReferenceSampler:
             ``τ``; the flags become ``ż σ`` and ``z̈ σ² + ż σ dσ/dτ`` (needs ``q <= 2``).
         """
         t = np.asarray(t, float)
-        s = (t - self.t0) / self.h
-        i = np.clip(np.rint(s).astype(int), 0, self.n - 1)
+        i = np.clip(((t - self.t0) / self.h + 0.5).astype(int), 0, self.n - 1)
         fl = self.flags(t)
         if rate is not None:
             fl = retime_flags(fl, rate, rate_slope)
@@ -622,19 +718,25 @@ def retime_flags(flags: np.ndarray, rate: np.ndarray, rate_slope: np.ndarray | N
 
 
 class WindTiming:
-    """Wind-feasible re-timing of the reference: the same path, flown at ``dτ/dt = σ(τ) <= 1``.
+    """Wind-feasible re-timing of the reference: the same path, flown at ``dτ/dt = σ(τ)``.
 
-    Under a wind ``w`` the air-relative speed needed to fly the reference's ground velocity
-    ``ż`` is ``|ż − w|``, which can exceed the airspeed limit (the paper reference flies
-    at 24–25 m/s; 5 m/s from the east needs up to 29.5 m/s). With ``θ = ż/|ż|`` the
-    largest ground speed along ``θ`` at airspeed ``V`` is
-    ``g(V) = θ·w + sqrt((θ·w)² − |w|² + V²)``; the target rate is
-    ``clip(1, g(v_min(1+m))/|ż|, g(v_max(1−m))/|ż|)`` (slow down only where needed, speed
-    up only where the airspeed would fall below its minimum), and σ is the largest
-    function below the target whose slope is at most ``share · a_max / max|ż|`` per second
-    (``a_max`` the airspeed-rate limit), computed in closed form with two
-    ``minimum.accumulate`` passes. ``t(τ) = ∫ dτ/σ`` is tabulated for the horizon.
-    Without wind (and a feasible reference) ``σ ≡ 1``: the nominal timing.
+    Under a wind ``w`` the airspeed needed to fly the reference's ground velocity ``ż`` is
+    ``V_w = |ż − w|``; it can exceed the airspeed limit (the paper reference flies at
+    24–25 m/s; 5 m/s from the east needs up to 29.5 m/s) and change faster than the
+    airspeed-rate limit (turning through the wind at constant ground speed needs
+    ``|w| Ψ̇ ≈ 1 m/s²``). The re-timed reference flies an airspeed profile ``V(τ)``:
+
+    * the target is ``clip(V_w, v_min, V_cap)`` with ``V_cap = max(v_max (1 − m), max|ż|)``
+      (never stricter than the nominal reference itself);
+    * ``V`` is the largest function below the target whose rate is at most
+      ``a = max(share · a_max, max|d|ż|/dt|)`` (closed form: two ``minimum.accumulate``
+      passes), so it slows down *before* a turn into a tailwind instead of braking
+      harder than the aircraft can;
+    * ``σ = g(V)/|ż|`` with ``g(V) = θ·w + sqrt((θ·w)² − |w|² + V²)`` the ground speed
+      along ``θ = ż/|ż|`` at airspeed ``V``.
+
+    ``σ <= 1`` wherever the target is the nominal ``V_w``; without wind ``σ ≡ 1`` (the
+    nominal timing). ``t(τ) = ∫ dτ/σ`` is tabulated for the horizon.
 
     Parameters
     ----------
@@ -642,13 +744,13 @@ class WindTiming:
         Grid of the reference (σ is tabulated on it).
     limits : Limits
     margin : float
-        Fraction ``m`` of the airspeed range kept in reserve, in [0, 0.5).
+        Fraction ``m`` of the maximum airspeed kept in reserve, in [0, 0.5).
     share : float
-        Fraction of the airspeed-rate limit given to the re-timing, in (0, 1].
+        Fraction of the airspeed-rate limit given to the re-timed reference, in (0, 1].
     """
 
     def __init__(self, sampler: ReferenceSampler, limits: Limits, margin: float = 0.02,
-                 share: float = 0.5) -> None:
+                 share: float = 0.8) -> None:
         if not 0 <= margin < 0.5:
             raise ScenarioError(f"margin: expected a fraction in [0, 0.5), got {margin!r}")
         if not 0 < share <= 1:
@@ -662,6 +764,10 @@ class WindTiming:
         sp = np.hypot(fl[1, :, 0], fl[1, :, 1])
         self._speed = np.maximum(sp, 1e-6)
         self._dir = fl[1] / self._speed[:, None]
+        inside = self._tau <= sampler.trajectory.tf
+        self._v_cap = max(limits.airspeed_max * (1.0 - self.margin), float(sp[inside].max()))
+        acc = np.abs(np.gradient(sp, sampler.h))[inside]
+        self._accel = max(self.share * limits.airspeed_rate, float(acc.max()))
         self.update(np.zeros(WIND_DIM))
 
     def update(self, wind: np.ndarray) -> None:
@@ -669,21 +775,21 @@ class WindTiming:
         w = np.asarray(wind, float)
         self.wind = w.copy()
         h = self.sampler.h
+        lim = self.limits
         tw = self._dir @ w
         ww = float(w @ w)
-
-        def ground(V: float) -> np.ndarray:
-            return tw + np.sqrt(np.maximum(tw * tw - ww + V * V, 0.0))
-
-        lim = self.limits
-        hi = ground(lim.airspeed_max * (1.0 - self.margin)) / self._speed
-        lo = ground(lim.airspeed_min * (1.0 + self.margin)) / self._speed
-        target = np.minimum(np.maximum(1.0, lo), hi)
-        step = self.share * lim.airspeed_rate / float(self._speed.max()) * h
+        va = np.hypot(self._dir[:, 0] * self._speed - w[0], self._dir[:, 1] * self._speed - w[1])
+        target = np.clip(va, lim.airspeed_min, self._v_cap)
+        # the envelope's slope per grid step (dτ = h; dt = h/σ, σ <= σ_max)
+        sig_max = float(np.max((tw + np.sqrt(np.maximum(tw * tw - ww + target ** 2, 0.0))) / self._speed))
+        step = self._accel * h / max(1.0, sig_max)
         i = np.arange(target.size) * step
         fwd = i + np.minimum.accumulate(target - i)
         bwd = -i + np.minimum.accumulate((target + i)[::-1])[::-1]
-        sig = np.minimum(fwd, bwd)
+        V = np.minimum(fwd, bwd)
+        g = tw + np.sqrt(np.maximum(tw * tw - ww + V * V, 0.0))
+        sig = np.maximum(g / self._speed, 1e-3)
+        self.airspeed = V
         self.sigma = sig
         self.sigma_slope = np.gradient(sig, h)
         self._t = np.concatenate([[0.0], np.cumsum(h * 0.5 * (1.0 / sig[1:] + 1.0 / sig[:-1]))])
@@ -794,6 +900,10 @@ class TrackingMPC(Controller):
         Wind used at the last step.
     last_solution : MPCSolution or None
     info : StepInfo
+    record : dict of str → ndarray
+        Per-step values the simulator stores as extras: ``wind_estimate (2,)``, and the
+        reference actually used, ``x_ref_used (3,)`` and ``u_ref_used (2,)`` (wind-aware,
+        re-timed).
     """
 
     name = "tracking"
@@ -810,25 +920,39 @@ class TrackingMPC(Controller):
             raise ScenarioError(f"trajectory.system: TrackingMPC needs the 3-state, 2-input UAV "
                                 f"model, got n_x={sys_.n_x}, n_u={sys_.n_u}")
         self.Te = float(s.Te)
-        self.dt = float(s.dt_pred)
         self.N = N = int(s.horizon)
+        self.h = h = np.asarray(s.stage_dts, float)         # step of every stage
+        self.dt = float(h[0])
         self.Q = np.asarray(s.Q, float)
         self.R = np.asarray(s.R, float)
-        self.table = LinearizationTable(trajectory, s.n_lin, self.dt, s.discretization)
-        self.sampler = ReferenceSampler(trajectory, min(self.Te, self.dt, 0.05),
-                                        extra=N * self.dt + 60.0)
+        # one table per distinct step; all share the points (and the Voronoi cells)
+        steps = sorted(set(h.tolist()))
+        self.tables = {dt: LinearizationTable(trajectory, s.n_lin, dt, s.discretization)
+                       for dt in steps}
+        self.table = self.tables[float(h[0])]
+        self._groups = [(self.tables[dt], np.flatnonzero(h == dt)) for dt in steps]
+        self._h_col = h[:, None]
+        self.sampler = ReferenceSampler(trajectory, min(self.Te, float(h.min()), 0.05),
+                                        extra=float(h.sum()) + 60.0)
         rate = np.asarray(limits.du_max, float)
+        rw = np.asarray(s.rate_weight, float)
+        hp = h[:-1, None]                                    # time between u_{k−1} and u_k
         self.mpc = LinearMPC(3, 2, N, self.Q, self.R, limits.u_min, limits.u_max,
                              P=None if s.terminal == "riccati" else np.zeros((3, 3)),
-                             du_first=rate * self.Te, du_stage=rate * self.dt,
-                             angle_states=sys_.angle_states, steps_per_stage=self.dt / self.Te,
+                             du_first=rate * self.Te, du_stage=rate * hp,
+                             du_weight=rw / hp, du_weight_first=rw / self.Te,
+                             angle_states=sys_.angle_states, steps_per_stage=h / self.Te,
                              osqp_settings=osqp_settings)
+        self._A = np.empty((N, 3, 3))
+        self._B = np.empty((N, 3, 2))
+        self._E = np.empty((N, 3, WIND_DIM))
+        self._d0 = np.empty((N, 3))
         self._known_wind = None if wind is None else wind.vector
         self._estimator = WindEstimator(wind_filter_s)
         if not np.isfinite(wind_tol) or wind_tol < 0:
             raise ScenarioError(f"wind_tol: expected a finite number >= 0 m/s, got {wind_tol!r}")
         self.wind_tol = float(wind_tol)
-        self._offsets = self.dt * np.arange(N + 1)
+        self._offsets = np.concatenate([[0.0], np.cumsum(h)])
         self.timing = (WindTiming(self.sampler, limits)
                        if s.timing == "wind-feasible" and s.wind_reference else None)
         self._tau = trajectory.t0
@@ -838,6 +962,7 @@ class TrackingMPC(Controller):
         self.last_solution: MPCSolution | None = None
         self.info = StepInfo(horizon=N)
         self.rebuilds = 0
+        self.record: dict[str, np.ndarray] = {}
         self._cells: np.ndarray | None = None
         self._P: np.ndarray | None = None
         self._feat_x = np.empty((N, 3))
@@ -859,6 +984,17 @@ class TrackingMPC(Controller):
         self.last_solution = None
         self.info = StepInfo(tau=float(t0), horizon=self.N)
 
+    def _one_step(self, x: np.ndarray, u: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """``f^d`` of every stage with its own step, ``(N, 3)``."""
+        sys_ = self.trajectory.system
+        d = w if w.any() else None
+        if len(self._groups) == 1:
+            return discretize(sys_, x, u, self.dt, self.settings.discretization, d)
+        out = np.empty_like(x)
+        for tab, ks in self._groups:
+            out[ks] = discretize(sys_, x[ks], u[ks], tab.dt, self.settings.discretization, d)
+        return out
+
     def _wind(self, t: float, y: np.ndarray, dt: float) -> np.ndarray:
         if self._known_wind is not None:
             return self._known_wind
@@ -878,7 +1014,9 @@ class TrackingMPC(Controller):
         if timing is not None:
             if np.max(np.abs(w_ref - timing.wind)) > self.wind_tol:
                 timing.update(w_ref)
-                table.rebuild(w_ref, retime_flags(table.flags_nominal, *timing.rate(table.times)))
+                fl = retime_flags(table.flags_nominal, *timing.rate(table.times))
+                for tab in self.tables.values():
+                    tab.rebuild(w_ref, fl)
                 self.rebuilds += 1
                 self._cells = None
             tau = float(timing.advance(self._tau, dt)) if dt > 0 else self._tau
@@ -888,7 +1026,8 @@ class TrackingMPC(Controller):
             x_ref, u_ref = self.sampler.reference(taus, w_ref, sg, sl)
         else:
             if np.max(np.abs(w_ref - table.wind)) > self.wind_tol:
-                table.rebuild(w_ref)
+                for tab in self.tables.values():
+                    tab.rebuild(w_ref)
                 self.rebuilds += 1
                 self._cells = None
             tau = t
@@ -908,24 +1047,30 @@ class TrackingMPC(Controller):
         changed = self._cells is None or not np.array_equal(cells, self._cells)
         if changed:
             self._cells = cells
-            self._A = table.A[cells]
-            self._B = table.B[cells]
-            self._E = table.E[cells]
-            self._d0 = table.d[cells] + table.branch_shift(cells, x_ref[:N])
+            for tab, ks in self._groups:
+                ck = cells[ks]
+                self._A[ks] = tab.A[ck]
+                self._B[ks] = tab.B[ck]
+                self._E[ks] = tab.E[ck]
+                self._d0[ks] = tab.d[ck] + tab.branch_shift(ck, x_ref[ks])
             if s.terminal == "riccati":
-                self._P = table.terminal_costs(self.Q, self.R)[cells[-1]]
+                last = self.tables[float(self.h[-1])]
+                self._P = last.terminal_costs(self.Q, self.R)[cells[-1]]
+        P = self._P if (changed and s.terminal == "riccati") else None
         if s.affine == "reference":
-            # d_k so that A_k x_k^ref + B_k u_k^ref + d_k = f^d(x_k^ref, u_k^ref, w)
-            fd = discretize(self.trajectory.system, x_ref[:N], u_ref[:N], self.dt, s.discretization,
-                            w_mod if w_mod.any() else None)
-            d = fd - (self._A @ x_ref[:N, :, None])[:, :, 0] - (self._B @ u_ref[:N, :, None])[:, :, 0]
+            # expansion about the reference: c_k = f^d(x_k^ref, u_k^ref, w) − x_{k+1}^ref
+            fd = self._one_step(x_ref[:N], u_ref[:N], w_mod)
+            fd -= x_ref[1:]
+            sol = self.mpc.solve(x, self._u_prev, self._A, self._B, None, x_ref, u_ref[:N], P=P,
+                                 model_changed=changed, c=fd)
         else:
             d = self._d0 + self._E @ (w_mod - table.wind)
-        sol = self.mpc.solve(x, self._u_prev, self._A, self._B, d, x_ref, u_ref[:N],
-                             P=self._P if s.terminal == "riccati" else None, model_changed=changed)
+            sol = self.mpc.solve(x, self._u_prev, self._A, self._B, d, x_ref, u_ref[:N], P=P,
+                                 model_changed=changed)
         u = sol.u[0].copy()
         self._u_prev = u
         self.last_solution = sol
+        self.record = {"wind_estimate": w, "x_ref_used": x_ref[0], "u_ref_used": u_ref[0]}
         self.info = StepInfo(tau=tau, cell=int(cells[0]), solve_s=sol.solve_s,
                              status=sol.status, horizon=N)
         return u

@@ -146,8 +146,14 @@ class ControllerSettings:
         Diagonal state weights on ``(x, y, Ψ)``.
     R : tuple of 2 floats
         Diagonal input weights on ``(v_a, Φ)``.
-    prediction_dt : float or None
-        Step of the prediction model [s]; ``None`` means ``Te`` (the chapter's choice).
+    rate_weight : tuple of 2 floats
+        Weights ``S`` (>= 0) of the input-rate penalty ``Σ S_i (Δu_i)² / Δt`` (the
+        integral of ``S u̇²`` for piecewise-constant inputs; ``Δt = Te`` from the applied
+        input to the first move, ``dt_pred`` between stages); 0 is the chapter's cost.
+    prediction_dt : float, tuple of ``horizon`` floats, or None
+        Step(s) of the prediction model [s]: one step for every stage, or one per stage
+        (a non-uniform horizon, short steps first); ``None`` means ``Te`` (the chapter's
+        choice). See README, "Default controller", for the measured choice.
     terminal : str
         ``"riccati"`` (terminal cost from the discrete Riccati equation of the local
         linearization) or ``"none"`` (the chapter's literal problem).
@@ -187,14 +193,15 @@ class ControllerSettings:
     horizon: int = 7
     Q: tuple[float, ...] = (100.0, 100.0, 0.1)
     R: tuple[float, ...] = (1.0e6, 1.0e5)
-    prediction_dt: float | None = None
+    rate_weight: tuple[float, ...] = (1.0e6, 1.0e5)
+    prediction_dt: float | tuple[float, ...] | None = 0.5
     terminal: str = "riccati"
     wind_model: bool = True
     wind_reference: bool = True
     timing: str = "wind-feasible"
     n_lin: int = 200
     model: str = "single"
-    discretization: str = "euler"
+    discretization: str = "rk4"
     affine: str = "reference"
     alpha_bounds: tuple[float, float] = (0.5, 1.5)
     alpha_weight: float = 1.0
@@ -210,9 +217,18 @@ class ControllerSettings:
             raise ScenarioError(f"controller.Q: expected weights >= 0, got {list(q)}")
         if np.any(r <= 0):
             raise ScenarioError(f"controller.R: expected weights > 0 (R must be positive definite), got {list(r)}")
+        rw = _vec("controller.rate_weight", self.rate_weight, 2)
+        if np.any(rw < 0):
+            raise ScenarioError(f"controller.rate_weight: expected weights >= 0, got {list(rw)}")
+        object.__setattr__(self, "rate_weight", tuple(float(v) for v in rw))
         object.__setattr__(self, "Q", tuple(float(v) for v in q))
         object.__setattr__(self, "R", tuple(float(v) for v in r))
-        if self.prediction_dt is not None:
+        if isinstance(self.prediction_dt, (list, tuple, np.ndarray)):
+            pd = _vec("controller.prediction_dt", self.prediction_dt, self.horizon)
+            if np.any(pd <= 0):
+                raise ScenarioError(f"controller.prediction_dt: expected steps > 0 s, got {list(pd)}")
+            object.__setattr__(self, "prediction_dt", tuple(float(v) for v in pd))
+        elif self.prediction_dt is not None:
             _num("controller.prediction_dt", self.prediction_dt, lo=0.0, lo_open=True)
         if self.terminal not in ("riccati", "none"):
             raise ScenarioError(f"controller.terminal: expected 'riccati' or 'none', got {self.terminal!r}")
@@ -240,8 +256,16 @@ class ControllerSettings:
 
     @property
     def dt_pred(self) -> float:
-        """Prediction step actually used [s]."""
-        return self.Te if self.prediction_dt is None else float(self.prediction_dt)
+        """Prediction step of the first stage [s]."""
+        return self.stage_dts[0]
+
+    @property
+    def stage_dts(self) -> tuple[float, ...]:
+        """Prediction step of every stage [s], ``horizon`` values."""
+        if isinstance(self.prediction_dt, tuple):
+            return self.prediction_dt
+        dt = self.Te if self.prediction_dt is None else float(self.prediction_dt)
+        return (dt,) * self.horizon
 
 
 @dataclass(frozen=True)

@@ -146,7 +146,9 @@ def simulate(trajectory: Trajectory, controller: Controller, plant: Plant, Te: f
     trajectory : Trajectory
         Reference (its start, heading and airspeed place the plant by default).
     controller : Controller
-        Reset here with the first measurement and ``u0 = (airspeed, 0)``.
+        Reset here with the first measurement and ``u0 = (airspeed, 0)``. If it has a
+        dict attribute ``record`` (name → array), its values are stored per step in
+        ``SimResult.extras``.
     plant : Plant
         Reset here.
     Te : float
@@ -199,8 +201,7 @@ def simulate(trajectory: Trajectory, controller: Controller, plant: Plant, Te: f
     CELL = np.empty(n_max, int)
     SOLVE = np.empty(n_max)
     STATUS = np.empty(n_max, int)
-    has_w = hasattr(controller, "wind_estimate")
-    W = np.full((n_max, 2), np.nan) if has_w else None
+    rec: dict[str, np.ndarray] = {}
     end = "time limit"
     wall0 = time.perf_counter()
     y = plant.output()
@@ -220,8 +221,13 @@ def simulate(trajectory: Trajectory, controller: Controller, plant: Plant, Te: f
         CELL[i] = info.cell
         SOLVE[i] = info.solve_s
         STATUS[i] = info.status
-        if W is not None:
-            W[i] = getattr(controller, "wind_estimate")
+        r = getattr(controller, "record", None)
+        if r:
+            for k, v in r.items():
+                a = rec.get(k)
+                if a is None:
+                    a = rec[k] = np.full((n_max,) + np.shape(v), np.nan)
+                a[i] = v
         n = i + 1
         if info.tau >= tf - 1e-9:
             end = "end of reference"
@@ -238,7 +244,7 @@ def simulate(trajectory: Trajectory, controller: Controller, plant: Plant, Te: f
          "t0": t0, "tf": tf, "t_end": t_end}
     if meta:
         m.update(meta)
-    extras = {} if W is None else {"wind_estimate": W[:n].copy()}
+    extras = {k: v[:n].copy() for k, v in rec.items()}
     return SimResult(T[:n].copy(), Y[:n].copy(), U[:n].copy(), xr, ur, tau.copy(), TAUC[:n].copy(),
                      ALPHA[:n].copy(), CELL[:n].copy(), SOLVE[:n].copy(), STATUS[:n].copy(),
                      float(Te), end, wall, m, extras)

@@ -1,0 +1,157 @@
+"""``flatmpc simulate``: plan a scenario's reference, fly it in closed loop, report metrics."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import ScenarioError
+
+__all__ = ["add_parser", "run", "make_plant", "parse_start", "run_case"]
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    from ..modes import MODE_NAMES
+
+    p = sub.add_parser("simulate", help="fly the reference in closed loop and report metrics",
+                       description="Plan the reference of SCENARIO, fly it in closed loop with the "
+                                   "chosen controller and plant, and print the metrics.")
+    p.add_argument("scenario", nargs="?", default="paper",
+                   help="TOML file or built-in name (default: paper)")
+    p.add_argument("--mode", default="tracking", choices=MODE_NAMES,
+                   help="controller (default: tracking)")
+    p.add_argument("--plant", choices=("3dof", "6dof"), default=None,
+                   help="simulation plant (default: the scenario's, 3dof)")
+    p.add_argument("--wind", metavar="DX,DY|SPEED@FROM_DEG", default=None,
+                   help="steady wind: components 'dx,dy' [m/s north,east] or a speed and the "
+                        "direction it blows from, e.g. '5@90' (5 m/s from the east)")
+    p.add_argument("--start", metavar="X,Y,Z", default=None,
+                   help="start of the vehicle [m north,east,altitude] (default: on the reference, "
+                        "with the heading and airspeed of the wind-aware flat maps, i.e. crabbed "
+                        "into the wind; an off-reference start points at the reference's start)")
+    p.add_argument("--out", metavar="DIR", help="write result.npz, flight.csv, metrics.json and figures")
+    p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
+    p.set_defaults(func=run)
+
+
+def parse_start(text: str) -> np.ndarray:
+    """``"X,Y,Z"`` (or ``"X,Y"``) → array; :class:`ScenarioError` naming ``--start`` otherwise."""
+    try:
+        v = np.array([float(s) for s in text.split(",")])
+    except ValueError:
+        v = np.zeros(0)
+    if v.shape not in ((2,), (3,)) or not np.all(np.isfinite(v)):
+        raise ScenarioError(f"--start: expected 'X,Y,Z' (m north,east,altitude), got {text!r}")
+    return v
+
+
+def make_plant(scenario: Any) -> Any:
+    """The plant of ``scenario.simulation`` (the 6-DOF plant is imported only when asked for)."""
+    sim, lim = scenario.simulation, scenario.limits
+    if sim.plant == "6dof":
+        from ..fixedwing_plant import FixedWingPlant
+
+        return FixedWingPlant(wind=sim.wind, gusts=sim.gusts, seed=sim.seed,
+                              airspeed=(lim.airspeed_min, lim.airspeed_max), bank=lim.bank)
+    from ..plant import UAV3DOFPlant
+
+    return UAV3DOFPlant(wind=sim.wind, airspeed=(lim.airspeed_min, lim.airspeed_max), bank=lim.bank)
+
+
+def run_case(scenario: Any, trajectory: Any, mode: str = "tracking",
+             start: np.ndarray | None = None) -> tuple[Any, Any]:
+    """Fly one case; returns ``(SimResult, Metrics)``."""
+    from ..metrics import compute_metrics
+    from ..modes import make_controller
+    from ..sim import simulate
+
+    from ..linearize import air_relative_reference
+
+    controller = make_controller(mode, scenario, trajectory)
+    plant = make_plant(scenario)
+    heading = airspeed = None
+    if start is None:
+        # on the reference, crabbed into the wind: heading and airspeed of the wind-aware maps
+        t0 = np.array([trajectory.t0])
+        xw, uw = air_relative_reference(trajectory.system, trajectory.flags(t0, trajectory.system.q),
+                                        scenario.simulation.wind.vector, trajectory.state(t0))
+        heading = float(xw[0, 2])
+        lim = scenario.limits
+        airspeed = float(np.clip(uw[0, 0], lim.airspeed_min, lim.airspeed_max))
+    else:
+        p0 = trajectory.flat(trajectory.t0)[0]
+        dx, dy = p0[0] - start[0], p0[1] - start[1]
+        if math.hypot(dx, dy) > 1.0:
+            heading = (scenario.simulation.path_start_heading
+                       if scenario.simulation.path_start_heading is not None else math.atan2(dy, dx))
+    w = scenario.simulation.wind
+    res = simulate(trajectory, controller, plant, scenario.controller.Te,
+                   margin_s=scenario.simulation.margin_s, start=start, heading=heading,
+                   airspeed=airspeed,
+                   meta={"scenario": scenario.name, "mode": mode, "wind": [w.dx, w.dy],
+                         "wind_label": w.label()})
+    return res, compute_metrics(res, trajectory, scenario.limits)
+
+
+def _override(sc: Any, args: argparse.Namespace) -> Any:
+    from ..wind import parse_wind
+
+    sim = sc.simulation
+    if args.wind is not None:
+        w = parse_wind(args.wind)
+        if w.speed >= sc.limits.airspeed_min:
+            raise ScenarioError(f"--wind: speed {w.speed:.2f} m/s must be below the minimum airspeed "
+                                f"{sc.limits.airspeed_min} m/s, or the vehicle cannot make headway")
+        sim = dataclasses.replace(sim, wind=w)
+    if args.plant is not None:
+        sim = dataclasses.replace(sim, plant=args.plant)
+    return sc.with_(simulation=sim)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..modes import MODES
+    from ..planner import plan
+    from ..scenario import load_scenario
+
+    sc = _override(load_scenario(args.scenario), args)
+    if args.mode not in MODES:
+        from ..modes import make_controller
+
+        make_controller(args.mode, sc, None)  # type: ignore[arg-type]  # raises "not available yet"
+    start = parse_start(args.start) if args.start is not None else None
+    traj = plan(sc.mission, sc.limits, sc.planner).trajectory
+    res, met = run_case(sc, traj, args.mode, start)
+    summary = {"scenario": sc.name, "mode": args.mode, "plant": sc.simulation.plant,
+               "wind": sc.simulation.wind.label(), **met.to_dict()}
+    if args.out:
+        from ..io import save_result, save_trajectory, write_flight_csv, write_json
+        from ..plots.flight import plot_errors_inputs, plot_flight_3d
+
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        save_result(out / "result.npz", res)
+        save_trajectory(out / "trajectory.npz", traj)
+        write_flight_csv(out / "flight.csv", res)
+        write_json(out / "metrics.json", summary)
+        title = f"{sc.name}, {args.mode}, {sc.simulation.plant}, {sc.simulation.wind.label()}"
+        plot_flight_3d(res, traj, out / "flight_3d.png", title)
+        plot_errors_inputs(res, traj, sc.limits, out / "errors_inputs.png", title)
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"{sc.name} [{args.mode}, {sc.simulation.plant}, {sc.simulation.wind.label()}]: "
+              f"{'completed' if met.completed else 'NOT completed (' + met.end + ')'} in "
+              f"{met.flight_time_s:.1f} s; path error rms {met.path_error_rms_m:.2f} m "
+              f"(max {met.path_error_max_m:.2f}), tracking rms {met.tracking_error_rms_m:.2f} m, "
+              f"max waypoint miss {met.max_waypoint_miss_m:.2f} m; solve median "
+              f"{met.solve_ms_median:.3f} ms, p99 {met.solve_ms_p99:.3f} ms, "
+              f"{met.solver_failures} failures; wall {met.wall_s:.1f} s")
+        if args.out:
+            print(f"wrote {args.out}/result.npz, flight.csv, metrics.json and figures")
+    return 0

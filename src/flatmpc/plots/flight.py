@@ -1,0 +1,140 @@
+"""Figures of closed-loop flights, like the chapter's Fig. 8.8, and errors/inputs in time.
+
+Horizontal axes follow :mod:`flatmpc.plots.trajectory`: east ``y`` to the right, north
+``x`` up; altitude is the measured ``h``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from ..limits import Limits
+from ..metrics import path_distance
+from ..sim import SimResult
+from ..trajectory import Trajectory
+from .style import LIMIT_STYLE, plt, save_figure
+
+__all__ = ["plot_flight_3d", "plot_flights_3d", "plot_errors_inputs"]
+
+
+def _draw_3d(ax, result: SimResult, traj: Trajectory, title: str, colour: str) -> None:
+    t = np.linspace(traj.t0, traj.tf, 3000)
+    z = traj.flat(t)
+    alt = traj.altitude
+    y = result.y
+    ax.plot(z[:, 1], z[:, 0], np.full(t.size, alt), color="tab:blue", lw=1.2, label="reference")
+    ax.plot(y[:, 1], y[:, 0], y[:, 3], color=colour, lw=1.6, ls="--", label="flown")
+    ax.plot(y[:, 1], y[:, 0], np.zeros(len(y)), color="tab:purple", lw=1.0, ls="--",
+            label="ground projection")
+    wp = np.asarray(traj.waypoints, float)
+    ax.scatter(wp[1:, 1], wp[1:, 0], np.full(len(wp) - 1, alt), color="tab:red", s=30,
+               depthshade=False, label="waypoints")
+    ax.scatter([y[0, 1]], [y[0, 0]], [y[0, 3]], color="k", marker="s", s=30, depthshade=False,
+               label="start")
+    ax.set_xlabel("east y [m]")
+    ax.set_ylabel("north x [m]")
+    ax.set_zlabel("altitude [m]")
+    top = max(float(np.max(y[:, 3])), alt)
+    ax.set_zlim(0.0, 1.3 * top if top > 0 else 1.0)
+    ax.view_init(elev=28, azim=-120)
+    ax.set_title(title, fontsize=11)
+    ax.legend(loc="upper left", fontsize=8)
+
+
+def plot_flight_3d(result: SimResult, traj: Trajectory, path: str | Path,
+                   title: str = "Flight") -> Path:
+    """Fig. 8.8: the flown path in 3-D with its ground projection, the reference and the
+    waypoints, next to a top view with the path error."""
+    fig = plt.figure(figsize=(13, 5.6))
+    ax = fig.add_subplot(1, 2, 1, projection="3d")
+    _draw_3d(ax, result, traj, title, "tab:green")
+    ax2 = fig.add_subplot(1, 2, 2)
+    t = np.linspace(traj.t0, traj.tf, 3000)
+    z = traj.flat(t)
+    ax2.plot(z[:, 1], z[:, 0], color="tab:blue", lw=1.2, label="reference")
+    ax2.plot(result.y[:, 1], result.y[:, 0], color="tab:green", lw=1.2, ls="--", label="flown")
+    wp = np.asarray(traj.waypoints, float)
+    ax2.plot(wp[1:, 1], wp[1:, 0], "o", color="tab:red", ms=6, label="waypoints")
+    ax2.plot(result.y[0, 1], result.y[0, 0], "s", color="k", ms=6, label="start")
+    ax2.set_xlabel("east y [m]")
+    ax2.set_ylabel("north x [m]")
+    ax2.set_aspect("equal", adjustable="datalim")
+    ax2.grid(alpha=0.3)
+    d = path_distance(traj, result.y[:, :2])
+    ax2.set_title(f"top view: path error rms {np.sqrt(np.mean(d**2)):.2f} m, max {d.max():.2f} m",
+                  fontsize=11)
+    ax2.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def plot_flights_3d(cases: Sequence[tuple[str, SimResult]], traj: Trajectory,
+                    path: str | Path) -> Path:
+    """Fig. 8.8 a/b: several flights of the same reference side by side in 3-D."""
+    n = len(cases)
+    fig = plt.figure(figsize=(6.4 * n, 5.6))
+    colours = ["tab:green", "tab:orange", "tab:cyan", "tab:olive"]
+    for i, (label, res) in enumerate(cases):
+        ax = fig.add_subplot(1, n, i + 1, projection="3d")
+        d = path_distance(traj, res.y[:, :2])
+        _draw_3d(ax, res, traj, f"{label}\npath error rms {np.sqrt(np.mean(d**2)):.2f} m, "
+                 f"max {d.max():.1f} m", colours[i % len(colours)])
+    fig.tight_layout()
+    return save_figure(fig, path)
+
+
+def plot_errors_inputs(result: SimResult, traj: Trajectory, limits: Limits,
+                       path: str | Path, title: str = "") -> Path:
+    """Errors (path, tracking, heading) and commanded inputs and their rates against time,
+    with the reference inputs and the limits drawn."""
+    t = result.t
+    y, u = result.y, result.u
+    dpath = path_distance(traj, y[:, :2])
+    dtrack = np.hypot(*(y[:, :2] - result.x_ref[:, :2]).T)
+    dpsi = np.angle(np.exp(1j * (y[:, 2] - result.x_ref[:, 2])))
+    fig, axs = plt.subplots(3, 2, figsize=(13, 8.5), sharex=True)
+    ax = axs[0, 0]
+    ax.plot(t, dpath, color="tab:blue", lw=1.1, label="path error (to the nearest path point)")
+    ax.plot(t, dtrack, color="tab:orange", lw=1.0, label="tracking error (to x_ref(τ))")
+    ax.set_ylabel("distance [m]")
+    ax.set_yscale("symlog", linthresh=0.1)
+    ax.legend(fontsize=8, loc="upper left")
+    ax = axs[0, 1]
+    ax.plot(t, np.degrees(dpsi), color="tab:blue", lw=1.0)
+    ax.set_ylabel("heading error Ψ − Ψ_ref [deg]")
+    ax = axs[1, 0]
+    ax.plot(t, u[:, 0], color="tab:green", lw=1.2, label="commanded")
+    ax.plot(t, result.u_ref[:, 0], color="tab:blue", lw=1.0, ls=":", label="reference (no wind)")
+    ax.axhline(limits.airspeed_min, **LIMIT_STYLE)
+    ax.axhline(limits.airspeed_max, **LIMIT_STYLE, label="limit")
+    ax.set_ylabel("airspeed v_a [m/s]")
+    ax.legend(fontsize=8, loc="lower right")
+    ax = axs[1, 1]
+    ax.plot(t, u[:, 1], color="tab:green", lw=1.2, label="commanded")
+    ax.plot(t, result.u_ref[:, 1], color="tab:blue", lw=1.0, ls=":", label="reference (no wind)")
+    ax.axhline(-limits.bank, **LIMIT_STYLE)
+    ax.axhline(limits.bank, **LIMIT_STYLE, label="limit")
+    ax.set_ylabel("bank Φ [rad]")
+    ax.legend(fontsize=8, loc="lower right")
+    if len(t) > 1:
+        du = np.diff(u, axis=0) / result.Te
+        tm = t[1:]
+        for ax, col, lim, lab in ((axs[2, 0], 0, limits.airspeed_rate, "dv_a/dt [m/s²]"),
+                                  (axs[2, 1], 1, limits.bank_rate, "dΦ/dt [rad/s]")):
+            ax.plot(tm, du[:, col], color="tab:green", lw=0.9, label="commanded")
+            ax.axhline(-lim, **LIMIT_STYLE)
+            ax.axhline(lim, **LIMIT_STYLE, label="limit")
+            ax.set_ylim(-1.3 * lim, 1.3 * lim)
+            ax.set_ylabel(lab)
+            ax.legend(fontsize=8, loc="lower right")
+    for ax in axs.ravel():
+        ax.grid(alpha=0.3)
+    axs[2, 0].set_xlabel("t [s]")
+    axs[2, 1].set_xlabel("t [s]")
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    return save_figure(fig, path)

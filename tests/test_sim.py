@@ -1,0 +1,170 @@
+"""Closed loop: the tracking MPC on the 3-DOF plant (simulate-and-compare, physics checks)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from scipy.interpolate import make_interp_spline
+
+from flatmpc.errors import ScenarioError
+from flatmpc.limits import Limits
+from flatmpc.metrics import compute_metrics, path_distance
+from flatmpc.mpc import TrackingMPC
+from flatmpc.plant import UAV3DOFPlant
+from flatmpc.scenario import ControllerSettings
+from flatmpc.sim import SimResult, simulate
+from flatmpc.trajectory import Trajectory
+from flatmpc.wind import Wind
+
+LIMITS = Limits()
+#: The chapter's literal problem (8.18)–(8.19): Np = 7 at Te, no terminal cost, no wind model.
+LITERAL = ControllerSettings(prediction_dt=0.01, terminal="none", wind_model=False,
+                             wind_reference=False, timing="nominal", affine="cell",
+                             discretization="euler", model="single", rate_weight=(0.0, 0.0))
+
+
+def sine_reference(duration: float = 40.0, v: float = 20.0, amp: float = 80.0,
+                   om: float = 0.1) -> Trajectory:
+    """Degree-5 spline through ``(v t, amp sin(om t))``: gentle turns both ways."""
+    t = np.linspace(0.0, duration, int(duration) + 1)
+    z = np.column_stack([v * t, amp * np.sin(om * t)])
+    bc0 = [(1, [v, amp * om]), (2, [0.0, 0.0])]
+    bc1 = [(1, [v, amp * om * np.cos(om * duration)]), (2, [0.0, -amp * om**2 * np.sin(om * duration)])]
+    return Trajectory(make_interp_spline(t, z, k=5, bc_type=(bc0, bc1)), altitude=120.0)
+
+
+def plant(wind: Wind = Wind()) -> UAV3DOFPlant:
+    return UAV3DOFPlant(wind=wind, airspeed=(LIMITS.airspeed_min, LIMITS.airspeed_max), bank=LIMITS.bank)
+
+
+def fly(traj, settings=None, wind=Wind(), known=False, **kw):
+    ctrl = TrackingMPC(traj, LIMITS, settings or ControllerSettings(), wind=wind if known else None)
+    res = simulate(traj, ctrl, plant(wind), (settings or ControllerSettings()).Te, **kw)
+    return res, compute_metrics(res, traj, LIMITS), ctrl
+
+
+@pytest.fixture(scope="module")
+def short_ref() -> Trajectory:
+    return sine_reference()
+
+
+def test_default_controller_follows_a_short_reference(short_ref):
+    res, m, _ = fly(short_ref)
+    assert m.completed and res.end == "end of reference"
+    assert m.path_error_max_m < 0.5
+    assert m.tracking_error_rms_m < 0.5
+    assert m.input_violation_max == 0.0 and m.rate_violation_max == 0.0
+    assert m.solver_failures == 0
+    assert res.steps == int(round(short_ref.duration / 0.01)) + 1
+    np.testing.assert_allclose(res.tau, res.t)              # no wind: the nominal timing
+    assert res.y[:, 3].min() == res.y[:, 3].max() == 120.0  # altitude carried along
+
+
+def test_literal_settings_reproduce_the_chapter_without_wind(short_ref):
+    _, m, _ = fly(short_ref, LITERAL)
+    assert m.completed
+    assert m.path_error_max_m < 0.2
+    assert m.rate_violation_max == 0.0 and m.input_violation_max == 0.0
+
+
+def test_wind_model_and_estimate_keep_the_path_under_a_crosswind(short_ref):
+    wind = Wind(0.0, -4.0)                                  # from the east, across the path
+    res, m, ctrl = fly(short_ref, wind=wind)
+    assert m.completed
+    assert m.path_error_rms_m < 5.0
+    assert m.rate_violation_max == 0.0 and m.input_violation_max == 0.0
+    np.testing.assert_allclose(res.extras["wind_estimate"][5:], np.tile(wind.vector, (res.steps - 5, 1)),
+                               atol=1e-3)
+    _, m_lit, _ = fly(short_ref, LITERAL, wind=wind)
+    assert m.path_error_rms_m < 0.5 * m_lit.path_error_rms_m
+    # a known wind gives the same flight as the estimated one, up to the first steps
+    _, m_known, _ = fly(short_ref, wind=wind, known=True)
+    assert m_known.path_error_rms_m == pytest.approx(m.path_error_rms_m, rel=0.1, abs=0.2)
+
+
+def test_time_varying_model_and_rk4(short_ref):
+    s = dataclasses.replace(ControllerSettings(), model="time-varying", discretization="rk4")
+    _, m, _ = fly(short_ref, s)
+    assert m.completed and m.path_error_max_m < 0.5 and m.rate_violation_max == 0.0
+
+
+def test_start_off_the_reference_and_the_record(short_ref):
+    res, m, _ = fly(short_ref, start=np.array([0.0, 15.0, 120.0]))
+    assert np.hypot(*(res.y[0, :2] - [0.0, 15.0])) == 0.0
+    assert m.completed
+
+    dp = path_distance(short_ref, res.y[:, :2])
+    assert dp[-500:].max() < 5.0 and dp[0] > 10.0            # converges onto the path
+    assert set(res.extras) == {"wind_estimate", "x_ref_used", "u_ref_used"}
+    assert res.extras["x_ref_used"].shape == (res.steps, 3)
+
+
+class StallingPlant(UAV3DOFPlant):
+    """Leaves its envelope after ``n`` steps."""
+
+    def __init__(self, n: int) -> None:
+        super().__init__()
+        self.n = n
+        self.k = 0
+
+    def step(self, u_cmd, dt):
+        super().step(u_cmd, dt)
+        self.k += 1
+        if self.k >= self.n:
+            self.status = "stall: airspeed 9.0 m/s"
+
+
+def test_a_plant_leaving_its_envelope_stops_the_run_and_keeps_the_data(short_ref):
+    ctrl = TrackingMPC(short_ref, LIMITS)
+    res = simulate(short_ref, ctrl, StallingPlant(250), 0.01)
+    assert res.end == "stall: airspeed 9.0 m/s" and not res.ok
+    assert res.steps == 250
+    assert np.all(np.isfinite(res.y)) and res.t[-1] == pytest.approx(2.49)
+    assert not compute_metrics(res, short_ref, LIMITS).completed
+    back = SimResult.from_dict(res.to_dict())
+    np.testing.assert_array_equal(back.u, res.u)
+
+
+def test_runs_are_deterministic_and_stop_at_t_end(short_ref):
+    a, _, _ = fly(short_ref, t_end=5.0)
+    b, _, _ = fly(short_ref, t_end=5.0)
+    np.testing.assert_array_equal(a.u, b.u)
+    assert a.end == "time limit" and a.t[-1] == pytest.approx(5.0)
+
+
+def test_bad_simulation_arguments(short_ref):
+    ctrl = TrackingMPC(short_ref, LIMITS)
+    with pytest.raises(ScenarioError, match="Te"):
+        simulate(short_ref, ctrl, plant(), 0.0)
+    with pytest.raises(ScenarioError, match="t_end"):
+        simulate(short_ref, ctrl, plant(), 0.01, t_end=-1.0)
+    with pytest.raises(ScenarioError, match="start"):
+        simulate(short_ref, ctrl, plant(), 0.01, start=[1.0, np.nan, 0.0])
+
+
+# --------------------------------------------------------------------------- the paper
+@pytest.mark.slow
+def test_paper_trajectory_without_wind_is_followed_to_its_end(paper_scenario, paper_trajectory):
+    from flatmpc.commands.simulate import run_case
+
+    res, m = run_case(paper_scenario, paper_trajectory)
+    assert m.completed
+    assert m.path_error_max_m < 1.5 and m.tracking_error_rms_m < 1.0
+    assert m.max_waypoint_miss_m < 1.5
+    assert m.input_violation_max == 0.0 and m.rate_violation_max == 0.0
+    assert m.solver_failures == 0
+
+
+@pytest.mark.slow
+def test_paper_trajectory_under_5_m_s_from_the_east(paper_scenario, paper_trajectory):
+    from flatmpc.commands.simulate import run_case
+
+    sc = paper_scenario.with_(simulation=dataclasses.replace(
+        paper_scenario.simulation, wind=Wind.from_meteo(5.0, np.pi / 2)))
+    res, m = run_case(sc, paper_trajectory)
+    assert m.completed
+    assert m.path_error_rms_m < 6.0
+    assert m.input_violation_max == 0.0 and m.rate_violation_max == 0.0
+    assert res.tau[-1] >= paper_trajectory.tf - 1e-9
