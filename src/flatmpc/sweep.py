@@ -668,7 +668,7 @@ def _fmt(col: str, v: Any) -> str:
 def _parse(col: str, s: str) -> Any:
     kind = _TYPES.get(col, "str")
     if kind == "str":
-        return s
+        return s if s or col == "error" else None
     if s == "":
         return None
     if kind == "float":
