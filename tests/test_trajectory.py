@@ -64,3 +64,18 @@ def test_foreign_or_truncated_data_is_a_clear_error(paper_trajectory):
         Trajectory.from_dict(broken)
     with pytest.raises(TrajectoryFileError, match="malformed"):
         Trajectory.from_dict({**d, "coefficients": d["coefficients"][:3]})
+
+
+def test_a_flat_output_that_stops_still_builds():
+    """Regression (found by the fuzz test): a spline whose speed vanishes somewhere (an
+    unverified planner iterate) must not crash the arc-length tables."""
+    from scipy.interpolate import BSpline
+
+    from flatmpc.spline import clamped_knots
+
+    knots = clamped_knots(np.array([0.0, 10.0]), 5)
+    c = np.zeros((6, 2))
+    c[3:, 0] = 100.0          # starts at rest, ends 100 m north
+    tr = Trajectory(BSpline(knots, c, 5))
+    assert np.isfinite(tr.length) and tr.length > 99.0
+    assert np.all(np.diff(tr.time_at_arc(np.linspace(0, tr.length, 50))) >= 0)

@@ -81,6 +81,10 @@ class Trajectory:
         pts = mid[:, None] + half[:, None] * gx[None, :]
         seg = half * (self.speed(pts.ravel()).reshape(pts.shape) @ gw)
         s = np.concatenate([[0.0], np.cumsum(seg)])
+        if np.any(np.diff(s) <= 0):
+            # degenerate (the flat output stops somewhere, e.g. an unverified planner
+            # iterate): keep t(s) defined by making s strictly increasing
+            s = s + np.arange(s.size) * 1e-12 * max(1.0, float(s[-1]))
         self._t_table = tt
         self._s_table = s
         self._s_of_t = CubicHermiteSpline(tt, s, speed)
