@@ -45,6 +45,15 @@ Runs table (``DIR/runs.csv``)
     most one torn last line: :class:`RunTable` drops it on opening, and a sweep started
     again skips the run ids already in the table.
 
+Back ends
+    ``workers = 0``: this process. Default: a :class:`concurrent.futures.ProcessPoolExecutor`
+    of all cores (``forkserver`` start method: a script calling :func:`run_sweep` needs
+    the usual ``if __name__ == "__main__":`` guard). With a Dask scheduler address or
+    ``distributed.Client``: the scenario and the reference are scattered to every worker
+    once and each run is one ``client.submit`` task; the workers must import the same
+    flatmpc. Every back end flies a run the same way, with BLAS limited to one thread,
+    so the metrics are identical (only the wall-time columns :data:`TIMING_COLUMNS` differ).
+
 Run id
     The first 16 hex digits of the SHA-256 of the run's parameters as canonical JSON
     (floats rounded to 1e-9), including a digest of the scenario's mission, limits,

@@ -28,28 +28,31 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     "directions, gust presets, seeds and starts; write DIR/runs.csv (one row per "
                     "run, resumable) and DIR/report.md. A grid is a comma list of numbers and "
                     "start:stop:step ranges (stop included when on the grid), e.g. 0:10:2 or "
-                    "0,3,5.5.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("scenario", nargs="?", default="paper", help="TOML file or built-in name")
+                    "0,3,5.5.")
+    p.add_argument("scenario", nargs="?", default="paper", help="TOML file or built-in name (default: paper)")
     p.add_argument("--modes", default="tracking",
-                   help=f"comma list of controllers from {', '.join(MODE_NAMES)}")
+                   help=f"comma list of controllers from {', '.join(MODE_NAMES)} "
+                        "(default: tracking)")
     p.add_argument("--plant", choices=("3dof", "6dof"), default=None,
                    help="simulation plant (default: the scenario's)")
     p.add_argument("--wind-speed", default="0", metavar="GRID",
-                   help="steady wind speeds [m/s]")
+                   help="steady wind speeds [m/s] (default: 0)")
     p.add_argument("--wind-from", default="0", metavar="GRID",
                    help="directions the wind blows FROM [deg, clockwise from north], modulo 360; "
-                        "a wind speed of 0 is flown once")
+                        "a wind speed of 0 is flown once (default: 0)")
     p.add_argument("--gusts", default="none",
-                   help="comma list of Dryden presets none, light, moderate (6dof plant)")
+                   help="comma list of Dryden presets none, light, moderate; other than none "
+                        "needs --plant 6dof (default: none)")
     p.add_argument("--seeds", type=int, default=1,
-                   help="gust realisations per gusty case (gusts 'none' is flown once)")
+                   help="gust realisations per gusty case, seeds s0, s0+1, ... from the "
+                        "scenario's seed (gusts 'none' is flown once; default: 1)")
     p.add_argument("--starts", default="ref", metavar="ref|grid|FILE",
                    help="'ref' (on the reference start, crabbed into the wind), 'grid' (ref and "
                         "25 m ahead, behind, left and right of it) or a CSV (x,y[,z][,heading_deg]"
-                        "[,name]) or TOML ([[start]] position=[x,y,z]) file")
+                        "[,name]) or TOML ([[start]] position=[x,y,z]) file (default: ref)")
     p.add_argument("--duration", type=float, default=None, metavar="S",
-                   help="fly only the first S seconds of the reference (quick sweeps)")
+                   help="fly only the first S seconds of the reference, its end point then "
+                        "being the last waypoint (quick sweeps; default: the whole mission)")
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="local worker processes (default: all cores; 0: in this process)")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
