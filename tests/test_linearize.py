@@ -151,6 +151,7 @@ class TestTable:
                                           2 * u[:, 0], 50 * u[:, 1]])
         dist = np.linalg.norm(f(xq, uq)[:, None, :] - f(tab.x, tab.u)[None, :, :], axis=2)
         np.testing.assert_array_equal(tab.select(xq, uq), np.argmin(dist, axis=1))
+        assert [tab.select_one(a, b) for a, b in zip(xq, uq)] == list(np.argmin(dist, axis=1))
 
     def test_branch_shift_keeps_the_model_exact_on_another_branch(self):
         traj = sine_reference()

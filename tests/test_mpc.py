@@ -197,12 +197,25 @@ def test_matrix_values_are_updated_only_when_the_model_changes(monkeypatch):
     A, B, d, xr, ur, x0, Q, R, P = random_problem(rng)
     mpc = LinearMPC(3, 2, 6, Q, R, [-1e3] * 2, [1e3] * 2)
     calls = []
-    real = mpc._solver.update
-    monkeypatch.setattr(mpc._solver, "update", lambda **kw: (calls.append(sorted(kw)), real(**kw)))
+    real = mpc._osqp_update
+
+    def spy(q, Px, Ax):
+        calls.append([k for k, v in (("q", q), ("Px", Px), ("Ax", Ax)) if v is not None])
+        real(q, Px, Ax)
+
+    monkeypatch.setattr(mpc, "_osqp_update", spy)
     mpc.solve(x0, ur[0], A, B, d, xr, ur)
     mpc.solve(x0, ur[0], A, B, d + 1.0, xr, ur)
-    mpc.solve(x0, ur[0], A * 1.01, B, d, xr, ur)
-    assert calls == [["Ax", "l", "u"], ["l", "u"], ["Ax", "l", "u"]]
+    mpc.solve(x0, ur[0], A * 1.01, B, d, xr, ur, P=np.diag(Q))    # same P: no Px update
+    mpc.solve(x0, ur[0], A * 1.01, B, d, xr, ur, P=P)
+    assert calls == [["Ax"], [], ["Ax"], ["Px"]]
+    # and the solution after the updates is that of a fresh problem
+    fresh = LinearMPC(3, 2, 6, Q, R, [-1e3] * 2, [1e3] * 2, P=P, osqp_settings=TIGHT)
+    tight = LinearMPC(3, 2, 6, Q, R, [-1e3] * 2, [1e3] * 2, osqp_settings=TIGHT)
+    for args in ((A, B, d), (A * 1.01, B, d)):
+        tight.solve(x0, ur[0], *args[:2], args[2], xr, ur)
+    np.testing.assert_allclose(tight.solve(x0, ur[0], A * 1.01, B, d, xr, ur, P=P).u,
+                               fresh.solve(x0, ur[0], A * 1.01, B, d, xr, ur).u, atol=LQ_TOL)
 
 
 def _fail(n):

@@ -36,6 +36,7 @@ no-wind reference so that they stay continuous.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any
 
@@ -425,6 +426,9 @@ class LinearizationTable:
         self._ib = np.flatnonzero(~self._angle)
         self._sa = ss[self._ia]
         self._sb = ss[self._ib]
+        self._lin_a = [(int(i), float(ss[i])) for i in self._ia]
+        self._lin_b = [(int(i), float(ss[i])) for i in self._ib]
+        self._lin_u = [(i, float(v)) for i, v in enumerate(us)]
         if self.n_lin == 1:
             self.arc = np.array([0.5 * trajectory.length])
         else:
@@ -492,6 +496,16 @@ class LinearizationTable:
     def select(self, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """Voronoi cell (8.15)–(8.16) of each pair: index of the nearest point, shape ``(m,)``."""
         return self.tree.query(self.features(x, u))[1]
+
+    def select_one(self, x: np.ndarray, u: np.ndarray) -> int:
+        """:meth:`select` for one pair ``x (n_x,)``, ``u (n_u,)`` (the per-step call)."""
+        xl = x.tolist()
+        ul = u.tolist()
+        f = [xl[i] * s for i, s in self._lin_b]
+        f += [s * math.cos(xl[i]) for i, s in self._lin_a]
+        f += [s * math.sin(xl[i]) for i, s in self._lin_a]
+        f += [ul[i] * s for i, s in self._lin_u]
+        return int(self.tree.query(f)[1])
 
     # --- models ------------------------------------------------------------------------------
     def affine(self, j: np.ndarray | int, wind: np.ndarray | None = None) -> np.ndarray:

@@ -43,6 +43,7 @@ limits. Failures are counted in :attr:`LinearMPC.failures`.
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -54,7 +55,8 @@ import scipy.sparse as sp
 from .controller import Controller, SolverStatus, StepInfo
 from .errors import ScenarioError, SolverError
 from .limits import Limits
-from .linearize import WIND_DIM, LinearizationTable, air_relative_reference, discretize
+from .linearize import (WIND_DIM, LinearizationTable, _plain_uav, _uav_step,
+                        air_relative_reference, discretize)
 from .scenario import ControllerSettings
 from .trajectory import Trajectory
 from .wind import Wind
@@ -76,8 +78,10 @@ DEFAULT_OSQP: dict[str, Any] = {
 }
 
 _SOLVED = int(osqp.SolverStatus.OSQP_SOLVED)
+_INF = 1e30         # OSQP's infinity
 _OK = (_SOLVED, int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE))
 _TWO_PI = 2.0 * np.pi
+_INV_TWO_PI = 1.0 / _TWO_PI
 
 
 def _wrap(e: np.ndarray) -> np.ndarray:
@@ -417,10 +421,10 @@ class LinearMPC:
         self._l = np.zeros(r)
         self._u = np.zeros(r)
         if ns:
-            self._l[self._r_up] = -np.inf
-            self._u[self._r_lo] = np.inf
+            self._l[self._r_up] = -_INF
+            self._u[self._r_lo] = _INF
             self._l[self._r_pos] = 0.0
-            self._u[self._r_pos] = np.inf
+            self._u[self._r_pos] = _INF
         self._solver = osqp.OSQP()
         try:
             self._solver.setup(Pcsc, q, Acsc, np.maximum(self._l, -1e30), np.minimum(self._u, 1e30),
@@ -441,8 +445,10 @@ class LinearMPC:
         self._rate_all = bool(N > 1 and nrr == nu)
         self._l_rate = self._l[self._r_rate].reshape(max(N - 1, 0), nrr)
         self._u_rate = self._u[self._r_rate].reshape(max(N - 1, 0), nrr)
-        self._neg_ds = np.maximum(-self.du_stage[:, self._rate_idx], -1e30)
-        self._pos_ds = np.minimum(self.du_stage[:, self._rate_idx], 1e30)
+        self._neg_ds = np.maximum(-self.du_stage[:, self._rate_idx], -_INF)
+        self._pos_ds = np.minimum(self.du_stage[:, self._rate_idx], _INF)
+        self._xmin_c = np.maximum(self.x_min[self._soft_idx], -_INF)
+        self._xmax_c = np.minimum(self.x_max[self._soft_idx], _INF)
         self._s1 = 2.0 * self._scale * self.du_weight_first
         self._s = 2.0 * self._scale * self.du_weight
         self._cres = np.zeros((N, nx))
@@ -555,8 +561,8 @@ class LinearMPC:
                 self._u_rate[...] = self._pos_ds - dr
         if self._soft_idx.size:
             xr = x_ref[1:, self._soft_idx]
-            self._u[self._r_up] = (self.x_max[self._soft_idx] - xr).ravel()
-            self._l[self._r_lo] = (self.x_min[self._soft_idx] - xr).ravel()
+            self._u[self._r_up] = (self._xmax_c - xr).ravel()
+            self._l[self._r_lo] = (self._xmin_c - xr).ravel()
         if self._has_rate_cost:
             qu = self._q_u
             np.multiply(self._s1, u_ref[0] - up, out=qu[0])
@@ -566,16 +572,14 @@ class LinearMPC:
                 qu[1:] += g
                 qu[:-1] -= g
             upd["q"] = self._q
-        upd["l"] = self._l
-        upd["u"] = self._u
-        self._solver.update(**upd)
+        self._osqp_update(upd.get("q"), upd.get("Px"), upd.get("Ax"))
         st, sol, iters, stxt = self._osqp_solve()
         if st in _OK and sol is not None and np.isfinite(sol[: self._n_xu]).all():
             xs = np.empty((N + 1, nx))
             xs[0] = x_ref[0] + dx0
             np.add(x_ref[1:], sol[: N * nx].reshape(N, nx), out=xs[1:])
             us = u_ref + sol[N * nx: self._n_xu].reshape(N, nu)
-            np.clip(us[0], lo0, hi0, out=us[0])
+            np.minimum(np.maximum(us[0], lo0, out=us[0]), hi0, out=us[0])
             status = SolverStatus.OK if st == _SOLVED else SolverStatus.INACCURATE
             self._plan = us
             self._since = 0
@@ -584,6 +588,24 @@ class LinearMPC:
             out = self._fallback(dx0, x_ref, lo0, hi0, u_ref, t_start, iters, stxt)
         self.status_counts[out.status] = self.status_counts.get(out.status, 0) + 1
         return out
+
+    def _osqp_update(self, q: np.ndarray | None, Px: np.ndarray | None, Ax: np.ndarray | None) -> None:
+        """Push ``l, u`` (always), ``q``, ``Px``, ``Ax`` (when given) to OSQP.
+
+        ``l, u`` hold no infinities (they are capped at ±1e30, OSQP's infinity, at set-up),
+        so the extension's update is called directly when available.
+        """
+        core = getattr(self._solver, "_solver", None)
+        if core is not None and hasattr(core, "update_data_vec"):
+            core.update_data_vec(q=q, l=self._l, u=self._u)
+            if Px is not None or Ax is not None:
+                core.update_data_mat(P_x=Px, P_i=None, A_x=Ax, A_i=None)
+            return
+        kw: dict[str, np.ndarray] = {"l": self._l, "u": self._u}
+        for k, v in (("q", q), ("Px", Px), ("Ax", Ax)):
+            if v is not None:
+                kw[k] = v
+        self._solver.update(**kw)
 
     def _osqp_solve(self) -> tuple[int, np.ndarray | None, int, str]:
         """Run OSQP once: ``(status_val, x, iterations, status text)``.
@@ -670,12 +692,16 @@ class ReferenceSampler:
         xs = trajectory.state(inside)
         self._branch = xs
         self.n = n
+        self._fast = _plain_uav(self.system) and fl.shape[0] == 3
+        self._psi = np.ascontiguousarray(xs[:, 2])
+        self._inv_h = 1.0 / self.h
+        self._g = float(getattr(self.system, "g", 9.81))
 
     def flags(self, t: np.ndarray) -> np.ndarray:
         """Interpolated flags ``(q + 1, m, n_z)`` at times ``t (m,)``."""
-        s = (np.asarray(t, float) - self.t0) / self.h
-        i = np.clip(s.astype(int), 0, self.n - 2)
-        w = np.clip(s - i, 0.0, 1.0)[:, None]
+        s = np.maximum((np.asarray(t, float) - self.t0) / self.h, 0.0)
+        i = np.minimum(s.astype(np.intp), self.n - 2)
+        w = np.minimum(s - i, 1.0)[:, None]
         F = self._F
         a = F[i]
         a += (F[i + 1] - a) * w
@@ -697,11 +723,50 @@ class ReferenceSampler:
             ``τ``; the flags become ``ż σ`` and ``z̈ σ² + ż σ dσ/dτ`` (needs ``q <= 2``).
         """
         t = np.asarray(t, float)
-        i = np.clip(((t - self.t0) / self.h + 0.5).astype(int), 0, self.n - 1)
+        if self._fast:
+            return self._uav_reference(t, wind, rate, rate_slope)
+        i = np.minimum(np.maximum(((t - self.t0) / self.h + 0.5).astype(int), 0), self.n - 1)
         fl = self.flags(t)
         if rate is not None:
             fl = retime_flags(fl, rate, rate_slope)
         return air_relative_reference(self.system, fl, wind, self._branch[i])
+
+    def _uav_reference(self, t: np.ndarray, wind: np.ndarray | None, rate: np.ndarray | None,
+                       rate_slope: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`reference` for the built-in UAV in closed form (same result, fewer calls)."""
+        s = (t - self.t0) * self._inv_h
+        np.maximum(s, 0.0, out=s)
+        i = np.minimum(s.astype(np.intp), self.n - 2)
+        w = np.minimum(s - i, 1.0)[:, None]
+        F = self._F
+        a = F[i]
+        a += (F[i + 1] - a) * w                      # columns: z, ż, z̈ (2 each)
+        vx, vy = a[:, 2], a[:, 3]
+        ax, ay = a[:, 4], a[:, 5]
+        if rate is not None:
+            sg = rate
+            ax = ax * (sg * sg)
+            ay = ay * (sg * sg)
+            if rate_slope is not None:
+                k = sg * rate_slope
+                ax += vx * k
+                ay += vy * k
+            vx = vx * sg
+            vy = vy * sg
+        if wind is not None:
+            vx = vx - wind[0]
+            vy = vy - wind[1]
+        m = t.shape[0]
+        x = np.empty((m, 3))
+        u = np.empty((m, 2))
+        x[:, :2] = a[:, :2]
+        psi = np.arctan2(vy, vx)
+        ib = np.minimum(i + (w[:, 0] >= 0.5), self.n - 1)
+        x[:, 2] = psi + _TWO_PI * np.round((self._psi[ib] - psi) * _INV_TWO_PI)
+        v = np.hypot(vx, vy)
+        u[:, 0] = v
+        u[:, 1] = np.arctan((ay * vx - vy * ax) / (self._g * v))
+        return x, u
 
 
 def retime_flags(flags: np.ndarray, rate: np.ndarray, rate_slope: np.ndarray | None) -> np.ndarray:
@@ -804,6 +869,11 @@ class WindTiming:
         return np.interp(t + np.asarray(dt, float), self._t, self._tau)
 
 
+def _moved(a: np.ndarray, b: np.ndarray, tol: float) -> bool:
+    """``max |a − b| > tol`` for two short vectors."""
+    return any(abs(x - y) > tol for x, y in zip(a.tolist(), b.tolist()))
+
+
 class WindEstimator:
     """Steady-wind estimate from consecutive measurements (ground minus air velocity).
 
@@ -828,11 +898,13 @@ class WindEstimator:
         self.time_constant = float(time_constant)
         self.estimate = np.zeros(WIND_DIM)
         self._y: np.ndarray | None = None
+        self._yl: list[float] | None = None
         self._started = False
 
     def reset(self, y0: np.ndarray, initial: np.ndarray | None = None) -> None:
         """Start from measurement ``y0`` with an initial estimate (default zero)."""
         self._y = np.array(y0, float)
+        self._yl = None
         self.estimate = np.zeros(WIND_DIM) if initial is None else np.array(initial, float)
         self._started = initial is not None
 
@@ -840,20 +912,24 @@ class WindEstimator:
         """Fold in measurement ``y`` taken ``dt`` after the previous one; returns the estimate."""
         if self._y is None or dt <= 0:
             self._y = np.array(y, float)
+            self._yl = None
             return self.estimate
-        yp = self._y
-        psi = 0.5 * (y[2] + yp[2])
-        va = 0.5 * (y[4] + yp[4])
-        raw = np.array([(y[0] - yp[0]) / dt - va * np.cos(psi), (y[1] - yp[1]) / dt - va * np.sin(psi)])
-        self._y[...] = y[: self._y.size]
-        if not np.all(np.isfinite(raw)):
+        yl = y.tolist()
+        yp = self._yl if self._yl is not None else self._y.tolist()
+        psi = 0.5 * (yl[2] + yp[2])
+        va = 0.5 * (yl[4] + yp[4])
+        rx = (yl[0] - yp[0]) / dt - va * math.cos(psi)
+        ry = (yl[1] - yp[1]) / dt - va * math.sin(psi)
+        self._yl = yl
+        if not (math.isfinite(rx) and math.isfinite(ry)):
             return self.estimate
         if not self._started:
-            self.estimate = raw
+            self.estimate = np.array([rx, ry])
             self._started = True
         else:
             a = min(1.0, dt / self.time_constant)
-            self.estimate = self.estimate + a * (raw - self.estimate)
+            e = self.estimate
+            self.estimate = np.array([e[0] + a * (rx - e[0]), e[1] + a * (ry - e[1])])
         return self.estimate
 
 
@@ -899,6 +975,8 @@ class TrackingMPC(Controller):
     wind_estimate : ndarray (2,)
         Wind used at the last step.
     last_solution : MPCSolution or None
+    last_reference : (ndarray (N + 1, 3), ndarray (N + 1, 2)) or None
+        The reference of the last step over the horizon (wind-aware, re-timed).
     info : StepInfo
     record : dict of str → ndarray
         Per-step values the simulator stores as extras: ``wind_estimate (2,)``, and the
@@ -931,7 +1009,8 @@ class TrackingMPC(Controller):
                        for dt in steps}
         self.table = self.tables[float(h[0])]
         self._groups = [(self.tables[dt], np.flatnonzero(h == dt)) for dt in steps]
-        self._h_col = h[:, None]
+        self._h_col = h.copy()
+        self._uav = _plain_uav(sys_)
         self.sampler = ReferenceSampler(trajectory, min(self.Te, float(h.min()), 0.05),
                                         extra=float(h.sum()) + 60.0)
         rate = np.asarray(limits.du_max, float)
@@ -960,6 +1039,7 @@ class TrackingMPC(Controller):
         self._zero_w = np.zeros(WIND_DIM)
         self.wind_estimate = np.zeros(WIND_DIM)
         self.last_solution: MPCSolution | None = None
+        self.last_reference: tuple[np.ndarray, np.ndarray] | None = None
         self.info = StepInfo(horizon=N)
         self.rebuilds = 0
         self.record: dict[str, np.ndarray] = {}
@@ -987,7 +1067,9 @@ class TrackingMPC(Controller):
     def _one_step(self, x: np.ndarray, u: np.ndarray, w: np.ndarray) -> np.ndarray:
         """``f^d`` of every stage with its own step, ``(N, 3)``."""
         sys_ = self.trajectory.system
-        d = w if w.any() else None
+        d = w if (w[0] != 0.0 or w[1] != 0.0) else None
+        if self._uav:
+            return _uav_step(sys_, x, u, self._h_col, self.settings.discretization, d)  # type: ignore[arg-type]
         if len(self._groups) == 1:
             return discretize(sys_, x, u, self.dt, self.settings.discretization, d)
         out = np.empty_like(x)
@@ -1012,20 +1094,19 @@ class TrackingMPC(Controller):
         table = self.table
         timing = self.timing
         if timing is not None:
-            if np.max(np.abs(w_ref - timing.wind)) > self.wind_tol:
+            if _moved(w_ref, timing.wind, self.wind_tol):
                 timing.update(w_ref)
                 fl = retime_flags(table.flags_nominal, *timing.rate(table.times))
                 for tab in self.tables.values():
                     tab.rebuild(w_ref, fl)
                 self.rebuilds += 1
                 self._cells = None
-            tau = float(timing.advance(self._tau, dt)) if dt > 0 else self._tau
-            taus = timing.advance(tau, self._offsets)
-            taus[0] = tau
+            taus = timing.advance(self._tau, dt + self._offsets)   # τ now and at the stages
+            tau = float(taus[0])
             sg, sl = timing.rate(taus)
             x_ref, u_ref = self.sampler.reference(taus, w_ref, sg, sl)
         else:
-            if np.max(np.abs(w_ref - table.wind)) > self.wind_tol:
+            if _moved(w_ref, table.wind, self.wind_tol):
                 for tab in self.tables.values():
                     tab.rebuild(w_ref)
                 self.rebuilds += 1
@@ -1035,16 +1116,18 @@ class TrackingMPC(Controller):
         self._tau = tau
         x = y[:3]
         N = self.N
-        fx, fu = self._feat_x, self._feat_u
-        fx[0] = x
-        fu[0] = self._u_prev
         if s.model == "time-varying" and N > 1:
+            fx, fu = self._feat_x, self._feat_u
+            fx[0] = x
+            fu[0] = self._u_prev
             fx[1:] = x_ref[1:N]
             fu[1:] = u_ref[1:N]
             cells = table.select(fx, fu)
+            changed = self._cells is None or not np.array_equal(cells, self._cells)
         else:
-            cells = np.repeat(table.select(fx[:1], fu[:1]), N)
-        changed = self._cells is None or not np.array_equal(cells, self._cells)
+            j = table.select_one(x, self._u_prev)
+            changed = self._cells is None or j != self._cells[0]
+            cells = self._cells if not changed else np.full(N, j)
         if changed:
             self._cells = cells
             for tab, ks in self._groups:
@@ -1071,6 +1154,7 @@ class TrackingMPC(Controller):
         self._u_prev = u
         self.last_solution = sol
         self.record = {"wind_estimate": w, "x_ref_used": x_ref[0], "u_ref_used": u_ref[0]}
+        self.last_reference = (x_ref, u_ref)
         self.info = StepInfo(tau=tau, cell=int(cells[0]), solve_s=sol.solve_s,
                              status=sol.status, horizon=N)
         return u
