@@ -136,6 +136,11 @@ def test_run_id_changes_with_every_parameter():
     assert len(ids) == len(changes) and base.run_id not in ids
 
 
+def test_sweep_refuses_a_reference_longer_than_its_duration(small_spec, paper_trajectory, tmp_path):
+    with pytest.raises(ScenarioError, match="truncate_reference"):
+        S.run_sweep(small_spec, tmp_path, trajectory=paper_trajectory, workers=0)
+
+
 def test_expansion_ids_are_unique_and_repeatable(small_spec, short_ref):
     a = S.expand_runs(small_spec, short_ref)
     b = S.expand_runs(small_spec, short_ref)

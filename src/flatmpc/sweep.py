@@ -1039,6 +1039,10 @@ def run_sweep(spec: SweepSpec, out_dir: str | os.PathLike[str], *,
         raise ScenarioError(f"--workers: expected an integer >= 0, got {workers!r}")
     t_start = time.perf_counter()
     traj = plan_reference(spec) if trajectory is None else trajectory
+    if spec.duration_s is not None and traj.duration > spec.duration_s + 1e-6:
+        raise ScenarioError(f"trajectory: {traj.duration:.1f} s long but the sweep flies "
+                            f"{spec.duration_s:g} s; pass truncate_reference(trajectory, "
+                            f"{spec.duration_s:g})")
     runs = expand_runs(spec, traj)
     ids = {r.run_id for r in runs}
     payload = (spec.scenario, traj.to_dict())
