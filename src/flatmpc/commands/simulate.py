@@ -129,6 +129,17 @@ def run(args: argparse.Namespace) -> int:
     res, met = run_case(sc, traj, args.mode, start)
     summary = {"scenario": sc.name, "mode": args.mode, "plant": sc.simulation.plant,
                "wind": sc.simulation.wind.label(), **met.to_dict()}
+    if args.mode == "tracking":
+        from ..linearize import LinearizationTable
+
+        # the linearization-error bound (8.17) per Voronoi cell of the nominal table, by sampling
+        c = sc.controller
+        table = LinearizationTable(traj, c.n_lin, c.dt_pred, c.discretization)
+        eb = table.error_bounds()
+        ok = np.isfinite(eb.max_norm)
+        summary["linearization"] = {**table.summary(),
+                                    "error_bound_max": float(np.max(eb.max_norm[ok])),
+                                    "error_bound_median": float(np.median(eb.max_norm[ok]))}
     if args.out:
         from ..io import save_result, save_trajectory, write_flight_csv, write_json
         from ..plots.flight import plot_errors_inputs, plot_flight_3d

@@ -94,7 +94,10 @@ def plot_errors_inputs(result: SimResult, traj: Trajectory, limits: Limits,
     y, u = result.y, result.u
     dpath = path_distance(traj, y[:, :2])
     dtrack = np.hypot(*(y[:, :2] - result.x_ref[:, :2]).T)
-    dpsi = np.angle(np.exp(1j * (y[:, 2] - result.x_ref[:, 2])))
+    used_x = result.extras.get("x_ref_used")
+    used_u = result.extras.get("u_ref_used")
+    xr_psi = used_x[:, 2] if used_x is not None else result.x_ref[:, 2]
+    dpsi = np.angle(np.exp(1j * (y[:, 2] - xr_psi)))
     fig, axs = plt.subplots(3, 2, figsize=(13, 8.5), sharex=True)
     ax = axs[0, 0]
     ax.plot(t, dpath, color="tab:blue", lw=1.1, label="path error (to the nearest path point)")
@@ -104,10 +107,13 @@ def plot_errors_inputs(result: SimResult, traj: Trajectory, limits: Limits,
     ax.legend(fontsize=8, loc="upper left")
     ax = axs[0, 1]
     ax.plot(t, np.degrees(dpsi), color="tab:blue", lw=1.0)
-    ax.set_ylabel("heading error Ψ − Ψ_ref [deg]")
+    ax.set_ylabel("heading error Ψ − Ψ_ref [deg]" + ("\n(reference used: wind-aware)"
+                                                     if used_x is not None else ""))
     ax = axs[1, 0]
     ax.plot(t, u[:, 0], color="tab:green", lw=1.2, label="commanded")
     ax.plot(t, result.u_ref[:, 0], color="tab:blue", lw=1.0, ls=":", label="reference (no wind)")
+    if used_u is not None:
+        ax.plot(t, used_u[:, 0], color="tab:orange", lw=1.0, ls="--", label="reference used")
     ax.axhline(limits.airspeed_min, **LIMIT_STYLE)
     ax.axhline(limits.airspeed_max, **LIMIT_STYLE, label="limit")
     ax.set_ylabel("airspeed v_a [m/s]")
@@ -115,6 +121,8 @@ def plot_errors_inputs(result: SimResult, traj: Trajectory, limits: Limits,
     ax = axs[1, 1]
     ax.plot(t, u[:, 1], color="tab:green", lw=1.2, label="commanded")
     ax.plot(t, result.u_ref[:, 1], color="tab:blue", lw=1.0, ls=":", label="reference (no wind)")
+    if used_u is not None:
+        ax.plot(t, used_u[:, 1], color="tab:orange", lw=1.0, ls="--", label="reference used")
     ax.axhline(-limits.bank, **LIMIT_STYLE)
     ax.axhline(limits.bank, **LIMIT_STYLE, label="limit")
     ax.set_ylabel("bank Φ [rad]")
