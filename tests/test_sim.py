@@ -168,3 +168,61 @@ def test_paper_trajectory_under_5_m_s_from_the_east(paper_scenario, paper_trajec
     assert m.path_error_rms_m < 6.0
     assert m.input_violation_max == 0.0 and m.rate_violation_max == 0.0
     assert res.tau[-1] >= paper_trajectory.tf - 1e-9
+
+
+# --------------------------------------------------------------------------- command line
+SHORT_TOML = """
+name = "short"
+[mission]
+start = [0.0, 0.0, 100.0]
+waypoints = [[400.0, 60.0], [800.0, 0.0]]
+"""
+
+
+@pytest.fixture(scope="module")
+def short_scenario(tmp_path_factory):
+    p = tmp_path_factory.mktemp("sc") / "short.toml"
+    p.write_text(SHORT_TOML)
+    return p
+
+
+def test_simulate_command_writes_result_csv_metrics_and_figures(short_scenario, tmp_path, capsys):
+    import csv
+    import json
+
+    from flatmpc.cli import main
+    from flatmpc.io import load_result
+
+    out = tmp_path / "run"
+    assert main(["simulate", str(short_scenario), "--wind", "3@90", "--out", str(out), "--json"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["completed"] and summary["wind"] == "3.0 m/s from 090°"
+    assert summary["rate_violation_max"] == 0.0 and summary["input_violation_max"] == 0.0
+    assert summary["linearization"]["error_bound_max"] > 0
+    for f in ("result.npz", "trajectory.npz", "flight.csv", "metrics.json", "flight_3d.png",
+              "errors_inputs.png"):
+        assert (out / f).is_file()
+    res = load_result(out / "result.npz")
+    with open(out / "flight.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == res.steps == summary["steps"]
+    # the metrics can be checked from the CSV alone: the commanded rates
+    phi = np.array([float(r["phi"]) for r in rows])
+    assert np.max(np.abs(np.diff(phi))) <= 0.04 * 0.01 + 1e-12
+    assert json.loads((out / "metrics.json").read_text())["steps"] == res.steps
+
+
+def test_simulate_command_errors_are_one_line(short_scenario, capsys, monkeypatch):
+    from flatmpc import modes
+    from flatmpc.cli import main
+
+    assert main(["simulate", str(short_scenario), "--wind", "5@"]) == 2
+    assert "--wind" in capsys.readouterr().err
+    assert main(["simulate", str(short_scenario), "--wind", "30@90"]) == 2
+    assert "minimum airspeed" in capsys.readouterr().err
+    assert main(["simulate", str(short_scenario), "--start", "1,2,x"]) == 2
+    assert "--start" in capsys.readouterr().err
+    monkeypatch.setattr(modes, "MODES", {"tracking": modes.MODES["tracking"]})
+    assert main(["simulate", str(short_scenario), "--mode", "path"]) == 2
+    err = capsys.readouterr().err
+    assert "not available yet" in err and err.count("\n") == 1
