@@ -31,7 +31,6 @@ import numpy as np
 
 from flatmpc.commands.simulate import make_plant, run_case
 from flatmpc.limits import Limits
-from flatmpc.linearize import air_relative_reference
 from flatmpc.mpc import TrackingMPC
 from flatmpc.planner import plan
 from flatmpc.scenario import ControllerSettings, load_scenario
@@ -217,7 +216,7 @@ def study(sc, traj) -> None:
             s = sc.with_(controller=dataclasses.replace(sc.controller, **change),
                          simulation=dataclasses.replace(sc.simulation, wind=wind))
             _, m = run_case(s, traj)
-            print(f"{label:38s} {('5@90' if wind.speed else 'none'):>10s} {str(m.completed):>5s} "
+            print(f"{label:38s} {('5@90' if wind.speed else 'none'):>10s} {m.completed!s:>5s} "
                   f"{m.path_error_rms_m:9.3f} {m.path_error_max_m:9.3f} {m.tracking_error_rms_m:9.3f} "
                   f"{m.max_waypoint_miss_m:8.3f} {m.rate_violation_max:5.2g} {m.input_violation_max:5.2g}",
                   flush=True)

@@ -10,8 +10,16 @@ import pytest
 from scipy.interpolate import make_interp_spline
 
 from flatmpc.errors import ResultFileError, TrajectoryFileError
-from flatmpc.io import (FLIGHT_COLUMNS, atomic_write, load_result, load_trajectory, save_result,
-                        save_trajectory, write_flight_csv, write_json)
+from flatmpc.io import (
+    FLIGHT_COLUMNS,
+    atomic_write,
+    load_result,
+    load_trajectory,
+    save_result,
+    save_trajectory,
+    write_flight_csv,
+    write_json,
+)
 from flatmpc.sim import SimResult
 from flatmpc.trajectory import Trajectory
 
@@ -79,10 +87,9 @@ def test_a_failed_write_leaves_the_old_file_intact(tmp_path, traj):
     p = tmp_path / "ref.npz"
     save_trajectory(p, traj)
     before = p.read_bytes()
-    with pytest.raises(RuntimeError):
-        with atomic_write(p) as f:
-            f.write(b"partial")
-            raise RuntimeError("disk full")
+    with pytest.raises(RuntimeError), atomic_write(p) as f:
+        f.write(b"partial")
+        raise RuntimeError("disk full")
     assert p.read_bytes() == before
     assert sorted(os.listdir(tmp_path)) == ["ref.npz"]
 

@@ -9,8 +9,14 @@ from scipy.linalg import solve_discrete_are
 
 from flatmpc.errors import ScenarioError
 from flatmpc.flat import FlatSystem
-from flatmpc.linearize import (LinearizationTable, air_relative_reference, dare_batch,
-                               discrete_jacobians, discretize, wind_jacobian)
+from flatmpc.linearize import (
+    LinearizationTable,
+    air_relative_reference,
+    dare_batch,
+    discrete_jacobians,
+    discretize,
+    wind_jacobian,
+)
 from flatmpc.models.uav3dof import UAV3DOF
 from flatmpc.trajectory import Trajectory
 

@@ -16,6 +16,7 @@ from flatmpc.plant import UAV3DOFPlant
 from flatmpc.trajectory import Trajectory
 from flatmpc.wind import Wind
 
+
 def sine_reference(duration: float = 60.0, v: float = 20.0, amp: float = 100.0,
                    om: float = 0.1) -> Trajectory:
     """Degree-5 spline through ``(v t, amp sin(om t))``: gentle turns both ways."""

@@ -28,8 +28,17 @@ from .flat import FlatSystem
 from .sim import SimResult
 from .trajectory import Trajectory
 
-__all__ = ["atomic_write", "atomic_write_text", "save_trajectory", "load_trajectory", "save_result", "load_result",
-           "write_flight_csv", "write_json", "FLIGHT_COLUMNS"]
+__all__ = [
+    "FLIGHT_COLUMNS",
+    "atomic_write",
+    "atomic_write_text",
+    "load_result",
+    "load_trajectory",
+    "save_result",
+    "save_trajectory",
+    "write_flight_csv",
+    "write_json",
+]
 
 #: Leading columns of ``flight.csv`` (SI units; ``v_a, phi`` are the commanded inputs).
 FLIGHT_COLUMNS = ("t", "x", "y", "z", "psi", "v_a", "phi", "x_ref", "y_ref", "psi_ref",

@@ -49,8 +49,16 @@ from .models.uav3dof import UAV3DOF
 from .trajectory import Trajectory
 
 __all__ = [
-    "METHODS", "WIND_DIM", "discretize", "discrete_jacobians", "continuous_jacobians",
-    "wind_jacobian", "dare_batch", "air_relative_reference", "LinearizationTable", "CellErrorBounds",
+    "METHODS",
+    "WIND_DIM",
+    "CellErrorBounds",
+    "LinearizationTable",
+    "air_relative_reference",
+    "continuous_jacobians",
+    "dare_batch",
+    "discrete_jacobians",
+    "discretize",
+    "wind_jacobian",
 ]
 
 #: Discretization methods accepted by :func:`discretize` and :func:`discrete_jacobians`.

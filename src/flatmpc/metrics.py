@@ -52,8 +52,13 @@ from .limits import Limits
 from .sim import SimResult
 from .trajectory import Trajectory
 
-__all__ = ["Metrics", "compute_metrics", "path_distance", "polyline_distance",
-           "COMPLETION_RADIUS_M"]
+__all__ = [
+    "COMPLETION_RADIUS_M",
+    "Metrics",
+    "compute_metrics",
+    "path_distance",
+    "polyline_distance",
+]
 
 #: Radius around the last waypoint within which a run that reached the end is completed [m].
 COMPLETION_RADIUS_M = 50.0

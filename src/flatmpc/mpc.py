@@ -39,13 +39,35 @@ garbage reaches the plant: the input of the last successful plan for the current
 applied; once that plan is exhausted (or if there never was one), the reference input
 (:attr:`SolverStatus.FALLBACK_REF`). Either is projected onto the current box and rate
 limits. Failures are counted in :attr:`LinearMPC.failures`.
+
+Default tracking controller
+---------------------------
+The chapter's literal problem (``paper-literal``: prediction step ``Te = 0.01 s``,
+``N_p = 7``, no terminal cost, no wind) follows the paper reference within 0.13 m without
+wind, but under 5 m/s from the east it ends 370 m off the path (3-DOF plant). The
+default keeps the chapter's ``Te``, ``N_p``, ``Q``, ``R`` and makes the problem well posed:
+
+* **wind-aware reference** (``wind_reference``): heading, airspeed and bank from
+  ``ż − ŵ``, with ``ŵ`` *estimated* from the measurements (:class:`WindEstimator`:
+  ground velocity from consecutive positions minus the air velocity ``v_a(cos Ψ, sin Ψ)``);
+* **wind-feasible timing** (``timing``): the reference's path flown at ``σ = dτ/dt <= 1``
+  so that its airspeed stays below the limit and changes no faster than the rate limit
+  (:class:`WindTiming`; the paper reference needs up to 29.5 m/s under that wind);
+* **wind terms of (8.35)** in the prediction model (``wind_model``);
+* a **prediction step** of 0.5 s (a 3.5 s horizon; ``prediction_dt``), RK4, the model
+  expanded about the reference (``affine = "reference"``), a **Riccati terminal cost**
+  of the local linearization and an **input-rate penalty** ``S = R · (1 s)²``.
+
+It flies the paper reference within 0.58 m of the path without wind and 0.58 m under
+5 m/s from the east (path error rms 0.26 m and 0.24 m), with no rate or box violation;
+``benchmarks/bench_mpc.py --study`` prints the effect of switching each choice off.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -55,15 +77,28 @@ import scipy.sparse as sp
 from .controller import Controller, SolverStatus, StepInfo
 from .errors import ScenarioError, SolverError
 from .limits import Limits
-from .linearize import (WIND_DIM, LinearizationTable, _plain_uav, _uav_step,
-                        air_relative_reference, discretize)
+from .linearize import (
+    WIND_DIM,
+    LinearizationTable,
+    _plain_uav,
+    _uav_step,
+    air_relative_reference,
+    discretize,
+)
 from .scenario import ControllerSettings
 from .trajectory import Trajectory
 from .wind import Wind
 
-__all__ = ["LinearMPC", "MPCSolution", "ReferenceSampler", "WindTiming", "WindEstimator",
-           "TrackingMPC", "retime_flags",
-           "DEFAULT_OSQP"]
+__all__ = [
+    "DEFAULT_OSQP",
+    "LinearMPC",
+    "MPCSolution",
+    "ReferenceSampler",
+    "TrackingMPC",
+    "WindEstimator",
+    "WindTiming",
+    "retime_flags",
+]
 
 #: OSQP settings used unless overridden (deviation variables: absolute tolerances in m, rad).
 DEFAULT_OSQP: dict[str, Any] = {
@@ -82,11 +117,6 @@ _INF = 1e30         # OSQP's infinity
 _OK = (_SOLVED, int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE))
 _TWO_PI = 2.0 * np.pi
 _INV_TWO_PI = 1.0 / _TWO_PI
-
-
-def _wrap(e: np.ndarray) -> np.ndarray:
-    """Angles wrapped to (−π, π]."""
-    return np.pi - np.mod(np.pi - e, _TWO_PI)
 
 
 def _vecarg(name: str, v: Any, n: int, *, allow_inf: bool = False, default: float | None = None,

@@ -11,7 +11,7 @@ computation: no file I/O (see :mod:`flatmpc.io`).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -21,7 +21,7 @@ from .errors import ResultFileError, ScenarioError
 from .plant import OUTPUT_NAMES, Plant
 from .trajectory import Trajectory
 
-__all__ = ["SimResult", "simulate", "RESULT_VERSION"]
+__all__ = ["RESULT_VERSION", "SimResult", "simulate"]
 
 #: Version tag of the serialised result format.
 RESULT_VERSION = 1
@@ -105,7 +105,7 @@ class SimResult:
         return out
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> "SimResult":
+    def from_dict(cls, data: dict[str, Any]) -> SimResult:
         """Rebuild from :meth:`to_dict`; raises :class:`ResultFileError` on foreign data."""
         try:
             fmt = str(np.asarray(data["format"]))

@@ -13,7 +13,7 @@ import numpy as np
 
 from ..errors import ScenarioError
 
-__all__ = ["add_parser", "run", "make_plant", "parse_start", "run_case"]
+__all__ = ["add_parser", "make_plant", "parse_start", "run", "run_case"]
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -67,11 +67,10 @@ def make_plant(scenario: Any) -> Any:
 def run_case(scenario: Any, trajectory: Any, mode: str = "tracking",
              start: np.ndarray | None = None) -> tuple[Any, Any]:
     """Fly one case; returns ``(SimResult, Metrics)``."""
+    from ..linearize import air_relative_reference
     from ..metrics import compute_metrics
     from ..modes import make_controller
     from ..sim import simulate
-
-    from ..linearize import air_relative_reference
 
     controller = make_controller(mode, scenario, trajectory)
     plant = make_plant(scenario)

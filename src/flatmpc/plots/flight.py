@@ -17,7 +17,7 @@ from ..sim import SimResult
 from ..trajectory import Trajectory
 from .style import LIMIT_STYLE, plt, save_figure
 
-__all__ = ["plot_flight_3d", "plot_flights_3d", "plot_errors_inputs"]
+__all__ = ["plot_errors_inputs", "plot_flight_3d", "plot_flights_3d"]
 
 
 def _draw_3d(ax, result: SimResult, traj: Trajectory, title: str, colour: str) -> None:
