@@ -217,7 +217,8 @@ def write_report(out_dir: str | os.PathLike[str], spec: SweepSpec, trajectory: T
         cases = []
         for m, r in worst.items():
             run = by_id[r["run_id"]]
-            md.append(f"| {m} | `{r['run_id']}` | {run.label()} | {'yes' if r['completed'] else 'no: ' + r['end']} "
+            md.append(f"| {m} | `{r['run_id']}` | {run.label()} "
+                      f"| {'yes' if r['completed'] else 'no (' + str(r['end']) + ')'} "
                       f"| {_f(r['path_error_rms_m'])} | {_f(r['max_waypoint_miss_m'])} |")
             if resimulate:
                 try:
@@ -225,10 +226,13 @@ def write_report(out_dir: str | os.PathLike[str], spec: SweepSpec, trajectory: T
                 except Exception as e:  # noqa: BLE001 - the table row stays; only the figure lacks it
                     md.append(f"| | | re-flying failed: {type(e).__name__}: {e} | | | |")
                     continue
-                cap = (f"{run.wind.label()}, "
-                       f"{'no gusts' if run.gusts == 'none' else run.gusts + ' gusts #' + str(run.seed)}, "
-                       f"start {run.start}\npath error rms {r['path_error_rms_m']:.2f} m, "
-                       f"{'completed' if r['completed'] else 'NOT completed: ' + r['end']}")
+                gap = (float(np.hypot(*(res.y[-1, :2] - np.asarray(trajectory.waypoints)[-1, :2])))
+                       if res.steps else math.nan)
+                gusts = "no gusts" if run.gusts == "none" else f"{run.gusts} gusts #{run.seed}"
+                how = ("completed" if r["completed"] else
+                       f"NOT completed ({r['end']}, {gap:.0f} m from the last waypoint)")
+                cap = (f"{run.wind.label()}, {gusts}, start {run.start}\n"
+                       f"path error rms {r['path_error_rms_m']:.2f} m\n{how}")
                 cases.append((m, cap, res))
         md.append("")
         if cases:
