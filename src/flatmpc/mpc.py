@@ -1112,8 +1112,13 @@ class TrackingMPC(Controller):
             return self._known_wind
         return self._estimator.update(y, dt)
 
-    def step(self, t: float, y: np.ndarray) -> np.ndarray:
-        """Command ``(v_a, Φ)`` for measurement ``y = (x, y, Ψ, h, v_a, Φ)`` at time ``t``."""
+    def _update_wind(self, t: float, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """The wind of this step; the tables (and the timing) are rebuilt when it moved.
+
+        Returns ``(w, w_ref, w_mod, dt)``: the estimate (or the known wind), the winds of
+        the reference and of the prediction model (zero where the settings leave them
+        out) and the time since the previous step. Shared with :mod:`flatmpc.pathmpc`.
+        """
         s = self.settings
         dt = t - self._t_prev if self._t_prev is not None else 0.0
         self._t_prev = t
@@ -1131,16 +1136,25 @@ class TrackingMPC(Controller):
                     tab.rebuild(w_ref, fl)
                 self.rebuilds += 1
                 self._cells = None
+        elif _moved(w_ref, table.wind, self.wind_tol):
+            for tab in self.tables.values():
+                tab.rebuild(w_ref)
+            self.rebuilds += 1
+            self._cells = None
+        return w, w_ref, w_mod, dt
+
+    def step(self, t: float, y: np.ndarray) -> np.ndarray:
+        """Command ``(v_a, Φ)`` for measurement ``y = (x, y, Ψ, h, v_a, Φ)`` at time ``t``."""
+        s = self.settings
+        w, w_ref, w_mod, dt = self._update_wind(t, y)
+        table = self.table
+        timing = self.timing
+        if timing is not None:
             taus = timing.advance(self._tau, dt + self._offsets)   # τ now and at the stages
             tau = float(taus[0])
             sg, sl = timing.rate(taus)
             x_ref, u_ref = self.sampler.reference(taus, w_ref, sg, sl)
         else:
-            if _moved(w_ref, table.wind, self.wind_tol):
-                for tab in self.tables.values():
-                    tab.rebuild(w_ref)
-                self.rebuilds += 1
-                self._cells = None
             tau = t
             x_ref, u_ref = self.sampler.reference(t + self._offsets, w_ref)
         self._tau = tau
