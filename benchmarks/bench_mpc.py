@@ -29,7 +29,7 @@ import time
 
 import numpy as np
 
-from flatmpc.commands.simulate import make_plant, run_case
+from flatmpc.runner import make_plant, run_case
 from flatmpc.limits import Limits
 from flatmpc.mpc import TrackingMPC
 from flatmpc.planner import plan

@@ -147,7 +147,7 @@ def test_bad_simulation_arguments(short_ref):
 # --------------------------------------------------------------------------- the paper
 @pytest.mark.slow
 def test_paper_trajectory_without_wind_is_followed_to_its_end(paper_scenario, paper_trajectory):
-    from flatmpc.commands.simulate import run_case
+    from flatmpc.runner import run_case
 
     res, m = run_case(paper_scenario, paper_trajectory)
     assert m.completed
@@ -159,7 +159,7 @@ def test_paper_trajectory_without_wind_is_followed_to_its_end(paper_scenario, pa
 
 @pytest.mark.slow
 def test_paper_trajectory_under_5_m_s_from_the_east(paper_scenario, paper_trajectory):
-    from flatmpc.commands.simulate import run_case
+    from flatmpc.runner import run_case
 
     sc = paper_scenario.with_(simulation=dataclasses.replace(
         paper_scenario.simulation, wind=Wind.from_meteo(5.0, np.pi / 2)))

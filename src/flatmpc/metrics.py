@@ -160,7 +160,8 @@ def path_distance(trajectory: Trajectory, points: np.ndarray) -> np.ndarray:
     return d.reshape(m, k).min(axis=1)
 
 
-def compute_metrics(result: SimResult, trajectory: Trajectory, limits: Limits) -> Metrics:
+def compute_metrics(result: SimResult, trajectory: Trajectory, limits: Limits,
+                    references: list[tuple[float, Trajectory, float]] | None = None) -> Metrics:
     """All metrics of a run (exact definitions in the module docstring).
 
     Parameters
@@ -170,6 +171,13 @@ def compute_metrics(result: SimResult, trajectory: Trajectory, limits: Limits) -
         The reference the run followed (its waypoints and path).
     limits : Limits
         Input boxes and rate limits the commands are checked against.
+    references : list of (t_switch, Trajectory, tau_switch), optional
+        For a replanned flight: every reference flown, with the time it took over and the
+        virtual time on the *previous* reference where it starts. The path error of a step
+        is then measured to the reference active at that step (``result.extras
+        ["reference"]``); the waypoints are those of each reference reached before it was
+        replaced (waypoint time < the next reference's ``tau_switch``) plus all of the
+        final reference's; ``completed`` refers to the final reference's last waypoint.
     """
     n = result.steps
     if n == 0:
@@ -177,12 +185,29 @@ def compute_metrics(result: SimResult, trajectory: Trajectory, limits: Limits) -
         return Metrics(False, result.end, [], nan, nan, nan, nan, 0.0, 0.0, nan, nan, 0, 0,
                        float(result.wall_s), 0.0)
     p = result.y[:, :2]
-    wps = np.asarray(trajectory.waypoints, float)[1:, :2]
+    if references is not None and len(references) > 1:
+        refs = [r[1] for r in references]
+        idx = np.asarray(result.extras["reference"], int)
+        parts = []
+        for r, tr in enumerate(refs):
+            w = np.asarray(tr.waypoints, float)[1:, :2]
+            if r + 1 < len(refs):
+                w = w[np.asarray(tr.waypoint_times)[1:] < references[r + 1][2] - 1e-9]
+            parts.append(w)
+        wps = np.vstack(parts)
+        last = np.asarray(refs[-1].waypoints, float)[-1, :2]
+        dpath = np.empty(n)
+        for r, tr in enumerate(refs):
+            sel = idx == r
+            if sel.any():
+                dpath[sel] = path_distance(tr, p[sel])
+    else:
+        wps = np.asarray(trajectory.waypoints, float)[1:, :2]
+        last = np.asarray(trajectory.waypoints, float)[-1, :2]
+        dpath = path_distance(trajectory, p)
     miss = polyline_distance(wps, p) if wps.size else np.zeros(0)
-    last = np.asarray(trajectory.waypoints, float)[-1, :2]
     completed = bool(result.end == "end of reference"
                      and np.hypot(*(p[-1] - last)) <= COMPLETION_RADIUS_M)
-    dpath = path_distance(trajectory, p)
     dtrack = np.hypot(*(p - result.x_ref[:, :2]).T)
     u = result.u
     umin = np.asarray(limits.u_min)

@@ -28,7 +28,7 @@ from .wind import Wind
 
 __all__ = [
     "Mission", "ControllerSettings", "PlannerSettings", "SimulationSettings", "Event",
-    "Scenario", "load_scenario", "parse_scenario", "builtin_names",
+    "MovingTarget", "Scenario", "load_scenario", "parse_scenario", "builtin_names",
 ]
 
 
@@ -370,6 +370,42 @@ class Event:
 
 
 @dataclass(frozen=True)
+class MovingTarget:
+    """A waypoint that moves: piecewise-linear positions at given times.
+
+    Attributes
+    ----------
+    times : ndarray (n,)
+        Strictly increasing times [s]; the position is held before the first and after the last.
+    positions : ndarray (n, 3)
+        Positions ``(north, east, altitude)`` [m].
+    replan_period : float
+        Time between replanning instants [s], > 0.
+    """
+
+    times: np.ndarray
+    positions: np.ndarray
+    replan_period: float = 10.0
+
+    def __post_init__(self) -> None:
+        t = np.asarray(self.times, float)
+        p = np.asarray(self.positions, float)
+        if t.ndim != 1 or t.size < 1 or not np.all(np.isfinite(t)) or np.any(np.diff(t) <= 0):
+            raise ScenarioError(f"moving_target.times: expected strictly increasing finite times, got {self.times!r}")
+        if p.shape != (t.size, 3) or not np.all(np.isfinite(p)):
+            raise ScenarioError(f"moving_target.positions: expected {t.size} finite [north, east, altitude] "
+                                f"points, got shape {p.shape}")
+        if not (math.isfinite(self.replan_period) and self.replan_period > 0):
+            raise ScenarioError(f"moving_target.replan_period: expected > 0 s, got {self.replan_period!r}")
+        object.__setattr__(self, "times", t)
+        object.__setattr__(self, "positions", p)
+
+    def at(self, t: float) -> np.ndarray:
+        """Position (3,) at time ``t``."""
+        return np.array([np.interp(t, self.times, self.positions[:, i]) for i in range(3)])
+
+
+@dataclass(frozen=True)
 class Scenario:
     """A complete scenario: mission, limits and settings."""
 
@@ -381,6 +417,7 @@ class Scenario:
     simulation: SimulationSettings = field(default_factory=SimulationSettings)
     events: tuple[Event, ...] = ()
     source: str = "<api>"
+    moving_target: MovingTarget | None = None
 
     def with_(self, **changes: Any) -> "Scenario":
         """A copy with some fields replaced (``dataclasses.replace``)."""
@@ -392,7 +429,8 @@ _MISSION_KEYS = {"start", "start_heading", "start_airspeed", "waypoints"}
 _LIMIT_KEYS = {"airspeed", "bank", "airspeed_rate", "bank_rate"}
 _SIM_KEYS = {"wind", "wind_speed", "wind_from_deg", "plant", "gusts", "seed", "margin_s",
              "path_start", "path_start_heading"}
-_TOP_KEYS = {"name", "mission", "limits", "controller", "planner", "simulation", "events"}
+_TOP_KEYS = {"name", "mission", "limits", "controller", "planner", "simulation", "events",
+             "moving_target"}
 
 
 def _dataclass_from(cls: type, where: str, table: Mapping[str, Any]) -> Any:
@@ -460,11 +498,24 @@ def parse_scenario(data: Mapping[str, Any], name: str = "scenario", source: str 
             w = _points(f"events[{i}].waypoints", e["waypoints"])
             w[np.isnan(w[:, 2]), 2] = mission.start[2]
             events.append(Event(_num(f"events[{i}].at", e["at"], lo=0.0), w))
+        target = None
+        if "moving_target" in data:
+            mtab = _check_keys("moving_target", data["moving_target"], {"times", "positions", "replan_period"})
+            for k in ("times", "positions"):
+                if k not in mtab:
+                    raise ScenarioError(f"moving_target.{k}: missing key")
+            if not isinstance(mtab["times"], list):
+                raise ScenarioError(f"moving_target.times: expected a list of times, got {mtab['times']!r}")
+            times = np.array([_num(f"moving_target.times[{i}]", v) for i, v in enumerate(mtab["times"])])
+            pos = _points("moving_target.positions", mtab["positions"])
+            pos[np.isnan(pos[:, 2]), 2] = mission.start[2]
+            target = MovingTarget(times, pos, _num("moving_target.replan_period",
+                                                   mtab.get("replan_period", 10.0), lo=0.0, lo_open=True))
         nm = data.get("name", name)
         if not isinstance(nm, str):
             raise ScenarioError(f"name: expected a string, got {nm!r}")
         return Scenario(nm, mission, limits, controller, planner, sim,
-                        tuple(sorted(events, key=lambda e: e.at)), source)
+                        tuple(sorted(events, key=lambda e: e.at)), source, target)
     except ScenarioError as e:
         raise ScenarioError(f"{source}: {e}") from None
     except TypeError as e:  # wrong value types reaching a dataclass

@@ -174,6 +174,7 @@ def simulate(trajectory: Trajectory, controller: Controller, plant: Plant, Te: f
     if not np.isfinite(margin_s) or margin_s < 0:
         raise ScenarioError(f"margin_s: expected a finite number >= 0 s, got {margin_s!r}")
     t0, tf = trajectory.t0, trajectory.tf
+    t_end_given = t_end
     t_end = tf + margin_s if t_end is None else float(t_end)
     if not np.isfinite(t_end) or t_end <= t0:
         raise ScenarioError(f"t_end: expected a finite time > t0 = {t0}, got {t_end!r}")
@@ -191,7 +192,12 @@ def simulate(trajectory: Trajectory, controller: Controller, plant: Plant, Te: f
     if not (np.isfinite(psi0) and np.isfinite(va0) and va0 > 0):
         raise ScenarioError(f"heading, airspeed: expected finite values (airspeed > 0), got {psi0}, {va0}")
     plant.reset(p, psi0, va0)
+    # a replanning controller (attribute ``references``) may lengthen the flight: its
+    # current reference's end then sets the stop, and the buffers grow as needed
+    replanning = hasattr(controller, "references")
     n_max = int(np.floor((t_end - t0) / Te + 1e-9)) + 1
+    if replanning:
+        n_max *= 2
     T = np.empty(n_max)
     Y = np.empty((n_max, len(OUTPUT_NAMES)))
     U = np.empty((n_max, 2))
@@ -201,6 +207,7 @@ def simulate(trajectory: Trajectory, controller: Controller, plant: Plant, Te: f
     CELL = np.empty(n_max, int)
     SOLVE = np.empty(n_max)
     STATUS = np.empty(n_max, int)
+    REF = np.zeros(n_max, int)
     rec: dict[str, np.ndarray] = {}
     end = "time limit"
     wall0 = time.perf_counter()
@@ -209,9 +216,17 @@ def simulate(trajectory: Trajectory, controller: Controller, plant: Plant, Te: f
     n = 0
     for i in range(n_max):
         t = t0 + i * Te
+        if replanning:
+            tf = controller.trajectory.tf
+            t_stop = controller.time_offset + tf + margin_s if t_end_given is None else t_end
+            if t > t_stop + 1e-9:
+                break
         y = plant.output()
         u = controller.step(t, y)
         info = controller.info
+        if replanning:   # after the step: a switch happens inside it
+            REF[i] = controller.reference_index
+            tf = controller.trajectory.tf
         T[i] = t
         Y[i] = y
         U[i] = u
@@ -238,10 +253,22 @@ def simulate(trajectory: Trajectory, controller: Controller, plant: Plant, Te: f
             break
     wall = time.perf_counter() - wall0
     tau = TAU[:n]
-    xr, ur = trajectory.state_input(tau)
+    if replanning:
+        # each step's reference is the one active at that step
+        xr = np.empty((n, trajectory.system.n_x))
+        ur = np.empty((n, trajectory.system.n_u))
+        for r, (_, tr_r) in enumerate(controller.references):
+            sel = REF[:n] == r
+            if sel.any():
+                xr[sel], ur[sel] = tr_r.state_input(tau[sel])
+        rec["reference"] = REF[:n].astype(float)
+    else:
+        xr, ur = trajectory.state_input(tau)
     m = {"plant": getattr(plant, "name", type(plant).__name__),
          "controller": getattr(controller, "name", type(controller).__name__),
          "t0": t0, "tf": tf, "t_end": t_end}
+    if replanning:
+        m["tf"] = controller.trajectory.tf
     if meta:
         m.update(meta)
     extras = {k: v[:n].copy() for k, v in rec.items()}

@@ -58,7 +58,7 @@ def _fly(case: tuple, plant: str, traj_data: dict) -> dict[str, Any]:
     """Worker: fly one case; returns the result as a dict and the metrics."""
     from threadpoolctl import threadpool_limits
 
-    from ..commands.simulate import run_case
+    from ..runner import run_case
     from ..scenario import load_scenario
     from ..trajectory import Trajectory
     from ..wind import Wind

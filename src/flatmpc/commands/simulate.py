@@ -5,13 +5,13 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ..errors import ScenarioError
+from ..runner import make_plant, run_case  # noqa: F401  (re-exported for callers)
 
 __all__ = ["add_parser", "make_plant", "parse_start", "run", "run_case"]
 
@@ -49,53 +49,6 @@ def parse_start(text: str) -> np.ndarray:
     if v.shape not in ((2,), (3,)) or not np.all(np.isfinite(v)):
         raise ScenarioError(f"--start: expected 'X,Y,Z' (m north,east,altitude), got {text!r}")
     return v
-
-
-def make_plant(scenario: Any) -> Any:
-    """The plant of ``scenario.simulation`` (the 6-DOF plant is imported only when asked for)."""
-    sim, lim = scenario.simulation, scenario.limits
-    if sim.plant == "6dof":
-        from ..fixedwing_plant import FixedWingPlant
-
-        return FixedWingPlant(wind=sim.wind, gusts=sim.gusts, seed=sim.seed,
-                              airspeed=(lim.airspeed_min, lim.airspeed_max), bank=lim.bank)
-    from ..plant import UAV3DOFPlant
-
-    return UAV3DOFPlant(wind=sim.wind, airspeed=(lim.airspeed_min, lim.airspeed_max), bank=lim.bank)
-
-
-def run_case(scenario: Any, trajectory: Any, mode: str = "tracking",
-             start: np.ndarray | None = None) -> tuple[Any, Any]:
-    """Fly one case; returns ``(SimResult, Metrics)``."""
-    from ..linearize import air_relative_reference
-    from ..metrics import compute_metrics
-    from ..modes import make_controller
-    from ..sim import simulate
-
-    controller = make_controller(mode, scenario, trajectory)
-    plant = make_plant(scenario)
-    heading = airspeed = None
-    if start is None:
-        # on the reference, crabbed into the wind: heading and airspeed of the wind-aware maps
-        t0 = np.array([trajectory.t0])
-        xw, uw = air_relative_reference(trajectory.system, trajectory.flags(t0, trajectory.system.q),
-                                        scenario.simulation.wind.vector, trajectory.state(t0))
-        heading = float(xw[0, 2])
-        lim = scenario.limits
-        airspeed = float(np.clip(uw[0, 0], lim.airspeed_min, lim.airspeed_max))
-    else:
-        p0 = trajectory.flat(trajectory.t0)[0]
-        dx, dy = p0[0] - start[0], p0[1] - start[1]
-        if math.hypot(dx, dy) > 1.0:
-            heading = (scenario.simulation.path_start_heading
-                       if scenario.simulation.path_start_heading is not None else math.atan2(dy, dx))
-    w = scenario.simulation.wind
-    res = simulate(trajectory, controller, plant, scenario.controller.Te,
-                   margin_s=scenario.simulation.margin_s, start=start, heading=heading,
-                   airspeed=airspeed,
-                   meta={"scenario": scenario.name, "mode": mode, "wind": [w.dx, w.dy],
-                         "wind_label": w.label()})
-    return res, compute_metrics(res, trajectory, scenario.limits)
 
 
 def _override(sc: Any, args: argparse.Namespace) -> Any:

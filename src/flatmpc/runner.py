@@ -1,0 +1,126 @@
+"""One closed-loop case, end to end: controller of a mode, plant, start, simulation, metrics.
+
+:func:`run_case` is what ``flatmpc simulate``, ``flatmpc paper`` and ``flatmpc sweep``
+fly. A scenario with ``[[events]]`` or a ``[moving_target]`` is flown with the mode's
+controller wrapped in a :class:`~flatmpc.replan.ReplanningController`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from .errors import ScenarioError
+from .metrics import Metrics, compute_metrics
+from .plant import Plant
+from .scenario import Scenario
+from .sim import SimResult, simulate
+from .trajectory import Trajectory
+
+__all__ = ["make_plant", "run_case", "references_from_meta", "MAX_START_DISTANCE_M"]
+
+#: A start farther than this from every point of the reference is refused [m].
+MAX_START_DISTANCE_M = 5000.0
+
+
+def make_plant(scenario: Scenario) -> Plant:
+    """The plant of ``scenario.simulation`` (the 6-DOF plant is imported only when asked for)."""
+    sim, lim = scenario.simulation, scenario.limits
+    if sim.plant == "6dof":
+        from .fixedwing_plant import FixedWingPlant
+
+        return FixedWingPlant(wind=sim.wind, gusts=sim.gusts, seed=sim.seed,
+                              airspeed=(lim.airspeed_min, lim.airspeed_max), bank=lim.bank)
+    from .plant import UAV3DOFPlant
+
+    return UAV3DOFPlant(wind=sim.wind, airspeed=(lim.airspeed_min, lim.airspeed_max), bank=lim.bank)
+
+
+def references_from_meta(meta: dict[str, Any]) -> list[tuple[float, Trajectory, float]]:
+    """Rebuild the references of a replanned run from ``SimResult.meta["replan"]``."""
+    out = []
+    for r in meta.get("replan", {}).get("references", []):
+        d = {k: np.asarray(v) for k, v in r["trajectory"].items()}
+        out.append((float(r["t_switch"]), Trajectory.from_dict(d), float(r["tau_switch"])))
+    return out
+
+
+def _jsonable(d: dict[str, Any]) -> dict[str, Any]:
+    return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in d.items()}
+
+
+def run_case(scenario: Scenario, trajectory: Trajectory, mode: str = "tracking",
+             start: np.ndarray | None = None) -> tuple[SimResult, Metrics]:
+    """Fly one case; returns ``(SimResult, Metrics)``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Limits, controller settings, and ``simulation`` (plant, wind, gusts, seed, margin);
+        its ``events`` / ``moving_target`` turn on replanning.
+    trajectory : Trajectory
+        The planned reference.
+    mode : str
+        A name in :data:`flatmpc.modes.MODES`.
+    start : array_like (3,), optional
+        Start ``(x, y, h)``; default on the reference, crabbed into the wind (heading and
+        airspeed of the wind-aware flat maps). An off-reference start points the vehicle
+        at the reference's start (or ``simulation.path_start_heading``).
+
+    Raises
+    ------
+    ScenarioError
+        Unknown mode, or a start farther than :data:`MAX_START_DISTANCE_M` from the reference.
+    """
+    from .linearize import air_relative_reference
+    from .modes import make_controller
+
+    replanning = bool(scenario.events) or scenario.moving_target is not None
+    if replanning:
+        from .replan import ReplanningController
+
+        make_controller(mode, scenario, trajectory)   # unknown modes fail here, typed
+        controller: Any = ReplanningController(
+            scenario, trajectory, lambda sc, tr: make_controller(mode, sc, tr),
+            moving_target=scenario.moving_target)
+    else:
+        controller = make_controller(mode, scenario, trajectory)
+    plant = make_plant(scenario)
+    heading = airspeed = None
+    if start is None:
+        t0 = np.array([trajectory.t0])
+        xw, uw = air_relative_reference(trajectory.system, trajectory.flags(t0, trajectory.system.q),
+                                        scenario.simulation.wind.vector, trajectory.state(t0))
+        heading = float(xw[0, 2])
+        lim = scenario.limits
+        airspeed = float(np.clip(uw[0, 0], lim.airspeed_min, lim.airspeed_max))
+    else:
+        start = np.asarray(start, float)
+        from .metrics import path_distance
+
+        d = float(path_distance(trajectory, start[None, :2])[0]) if np.all(np.isfinite(start)) else math.inf
+        if d > MAX_START_DISTANCE_M:
+            raise ScenarioError(f"--start: {start.tolist()} is {d:.0f} m from the reference path; "
+                                f"expected a start within {MAX_START_DISTANCE_M:.0f} m of the mission area")
+        p0 = trajectory.flat(trajectory.t0)[0]
+        dx, dy = p0[0] - start[0], p0[1] - start[1]
+        if math.hypot(dx, dy) > 1.0:
+            heading = (scenario.simulation.path_start_heading
+                       if scenario.simulation.path_start_heading is not None else math.atan2(dy, dx))
+    w = scenario.simulation.wind
+    meta: dict[str, Any] = {"scenario": scenario.name, "mode": mode, "wind": [w.dx, w.dy],
+                            "wind_label": w.label()}
+    res = simulate(trajectory, controller, plant, scenario.controller.Te,
+                   margin_s=scenario.simulation.margin_s, start=start, heading=heading,
+                   airspeed=airspeed, meta=meta)
+    if replanning:
+        switches = controller.switches
+        res.meta["replan"] = {
+            "records": [dict(r.__dict__) for r in controller.records],
+            "references": [{"t_switch": t if math.isfinite(t) else -1e300, "tau_switch": tau,
+                            "trajectory": _jsonable(tr.to_dict())} for t, tr, tau in switches],
+        }
+        return res, compute_metrics(res, trajectory, scenario.limits, switches)
+    return res, compute_metrics(res, trajectory, scenario.limits)
