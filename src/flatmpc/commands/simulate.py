@@ -105,6 +105,11 @@ def run(args: argparse.Namespace) -> int:
         title = f"{sc.name}, {args.mode}, {sc.simulation.plant}, {sc.simulation.wind.label()}"
         plot_flight_3d(res, traj, out / "flight_3d.png", title)
         plot_errors_inputs(res, traj, sc.limits, out / "errors_inputs.png", title)
+        if "replan" in res.meta:
+            from ..plots.replan import plot_replanned_flight
+            from ..runner import references_from_meta
+
+            plot_replanned_flight(res, references_from_meta(res.meta), out / "replanning.png", title)
     if args.json:
         print(json.dumps(summary))
     else:
