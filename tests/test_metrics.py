@@ -137,3 +137,21 @@ def test_polyline_distance_is_exact():
     line = np.array([[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]])
     pts = np.array([[5.0, 2.0], [12.0, 5.0], [-3.0, -4.0], [10.0, 10.0]])
     np.testing.assert_allclose(polyline_distance(pts, line), [2.0, 2.0, 5.0, 0.0], atol=EXACT)
+
+
+def test_altitude_error_on_the_6dof_plant(paper_scenario, paper_trajectory):
+    """The 6-DOF plant holds the waypoints' altitude: a short flight, the metric is measured."""
+    import dataclasses
+
+    from flatmpc.runner import run_case
+
+    sc = paper_scenario.with_(simulation=dataclasses.replace(paper_scenario.simulation, plant="6dof",
+                                                             margin_s=0.0))
+    from flatmpc.planner import plan
+    from flatmpc.scenario import Mission
+
+    m = Mission(np.array([0.0, 0.0, 150.0]), np.array([[400.0, 100.0, 150.0]]))
+    traj = plan(m, sc.limits, sc.planner).trajectory
+    res, met = run_case(sc.with_(mission=m), traj, "tracking")
+    assert 0.0 < met.altitude_error_max_m < 5.0
+    assert met.altitude_error_max_m == pytest.approx(np.max(np.abs(res.y[:, 3] - 150.0)))

@@ -37,6 +37,9 @@ All distances are horizontal (north, east) in metres; positions are the measurem
     Wall time of the simulation loop [s].
 ``flight_time_s``
     ``t_last − t_first`` [s].
+``altitude_error_max_m``
+    ``max_k |h_k − h_ref|``, ``h_ref`` the reference's (constant) altitude [m]; 0 on the
+    3-DOF plant, which keeps its altitude.
 """
 
 from __future__ import annotations
@@ -87,6 +90,7 @@ class Metrics:
     steps: int
     wall_s: float
     flight_time_s: float
+    altitude_error_max_m: float = 0.0
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-able dict."""
@@ -238,4 +242,5 @@ def compute_metrics(result: SimResult, trajectory: Trajectory, limits: Limits,
         steps=int(n),
         wall_s=float(result.wall_s),
         flight_time_s=float(result.t[-1] - result.t[0]),
+        altitude_error_max_m=float(np.max(np.abs(result.y[:, 3] - trajectory.altitude))),
     )

@@ -35,6 +35,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="start of the vehicle [m north,east,altitude] (default: on the reference, "
                         "with the heading and airspeed of the wind-aware flat maps, i.e. crabbed "
                         "into the wind; an off-reference start points at the reference's start)")
+    p.add_argument("--gusts", choices=("none", "light", "moderate"), default=None,
+                   help="Dryden turbulence preset on the 6-DOF plant (default: the scenario's, none)")
+    p.add_argument("--seed", type=int, default=None, help="seed of the turbulence (default: the scenario's, 0)")
     p.add_argument("--out", metavar="DIR", help="write result.npz, flight.csv, metrics.json and figures")
     p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     p.set_defaults(func=run)
@@ -63,6 +66,12 @@ def _override(sc: Any, args: argparse.Namespace) -> Any:
         sim = dataclasses.replace(sim, wind=w)
     if args.plant is not None:
         sim = dataclasses.replace(sim, plant=args.plant)
+    if args.gusts is not None:
+        sim = dataclasses.replace(sim, gusts=args.gusts)
+    if args.seed is not None:
+        if args.seed < 0:
+            raise ScenarioError(f"--seed: expected an integer >= 0, got {args.seed}")
+        sim = dataclasses.replace(sim, seed=args.seed)
     return sc.with_(simulation=sim)
 
 
