@@ -82,10 +82,14 @@ def main() -> None:
     base = results["local pool, 1 worker"][0]
     pool2 = results["local pool, 2 workers"][0]
     print(f"{'back end':<30} {'wall [s]':>9} {'runs/s':>8} {'vs 1 worker':>12} "
-          f"{'mean run [s]':>13}")
+          f"{'run wall [s]':>13} {'run CPU [s]':>12} {'CPU/wall':>9}")
     for name, (wall, rows) in results.items():
         per_run = statistics.mean(r["run_wall_s"] for r in rows)
-        print(f"{name:<30} {wall:9.2f} {n / wall:8.2f} {base / wall:11.2f}x {per_run:13.2f}")
+        cpu = statistics.mean(r["run_cpu_s"] for r in rows)
+        print(f"{name:<30} {wall:9.2f} {n / wall:8.2f} {base / wall:11.2f}x {per_run:13.2f} "
+              f"{cpu:12.2f} {cpu / per_run:9.2f}")
+    print("(run wall/CPU: mean per run inside its worker; CPU/wall below 1 means the worker "
+          "waited for a core other processes held)")
     dask = results["Dask LocalCluster, 2 workers"][0]
     print(f"Dask overhead against the 2-worker pool: {dask - pool2:+.2f} s "
           f"({100 * (dask / pool2 - 1):+.0f} %), {(dask - pool2) / n * 1e3:+.0f} ms per run; "

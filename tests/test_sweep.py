@@ -158,8 +158,10 @@ def test_scenario_digest_sees_settings_not_the_swept_wind(paper_scenario):
                                                                 wind=Wind(3.0, 0.0)))
     heavier = paper_scenario.with_(controller=dataclasses.replace(paper_scenario.controller,
                                                                   horizon=9))
+    longer = paper_scenario.with_(simulation=dataclasses.replace(paper_scenario.simulation,
+                                                                 margin_s=5.0))
     assert S.scenario_digest(windy) == d
-    assert S.scenario_digest(heavier) != d
+    assert S.scenario_digest(heavier) != d and S.scenario_digest(longer) != d
 
 
 # --------------------------------------------------------------------------- reference and starts
@@ -221,7 +223,7 @@ def fake_row(i: int, status: str = "ok") -> dict:
     row = {c: None for c in S.COLUMNS}
     row.update(pinned_run().params())
     row.update(run_id=f"{i:016x}", status=status, error="" if status == "ok" else "Boom: no, sir",
-               run_wall_s=0.5)
+               run_wall_s=0.5, run_cpu_s=0.25)
     if status == "ok":
         row.update(Metrics(True, "end of reference", [0.1, 0.2], 0.2, 1.0 / 3.0, 2.0, 1.5, 0.0,
                            0.0, 0.1, 0.3, 0, 10, 0.01, 1.0).to_dict())
@@ -252,9 +254,8 @@ def test_table_refuses_foreign_columns_and_a_second_writer(tmp_path):
     with pytest.raises(ScenarioError, match="other columns"):
         S.RunTable(path)
     path.unlink()
-    with S.RunTable(path):
-        with pytest.raises(ScenarioError, match="another sweep"):
-            S.RunTable(path)
+    with S.RunTable(path), pytest.raises(ScenarioError, match="another sweep"):
+        S.RunTable(path)
 
 
 # --------------------------------------------------------------------------- resume and failures
@@ -313,13 +314,11 @@ def test_a_run_that_raises_is_recorded_not_raised(small_spec, short_ref, tmp_pat
                        retry_failed=True).ran == 2
 
 
-def test_a_mode_not_available_gives_failed_rows(paper_scenario, short_ref, tmp_path):
-    from flatmpc.modes import MODE_NAMES, MODES
+def test_a_mode_not_available_gives_failed_rows(paper_scenario, short_ref, tmp_path, monkeypatch):
+    from flatmpc import modes
 
-    missing = [m for m in MODE_NAMES if m not in MODES]
-    if not missing:
-        pytest.skip("every mode name is implemented")
-    spec = S.SweepSpec(paper_scenario, modes=(missing[0],), duration_s=SHORT_S)
+    monkeypatch.delitem(modes.MODES, "l1", raising=False)      # a registered name, no factory
+    spec = S.SweepSpec(paper_scenario, modes=("l1",), duration_s=SHORT_S)
     res = S.run_sweep(spec, tmp_path, trajectory=short_ref, workers=0)
     (row,) = S.read_runs(tmp_path / "runs.csv")
     assert res.failed == 1 and row["status"] == "failed" and "not available" in row["error"]

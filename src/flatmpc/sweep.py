@@ -38,8 +38,8 @@ Runs table (``DIR/runs.csv``)
     One row per run, the columns :data:`COLUMNS`: the run's parameters
     (:data:`PARAM_COLUMNS`), ``status`` (``"ok"`` or ``"failed"``), ``error`` (the
     exception of a failed run, one line), the metrics of :mod:`flatmpc.metrics`
-    (``waypoint_miss_m`` as a JSON list) and ``run_wall_s`` (building the controller and
-    flying). Floats are written exactly (``repr``), an empty field is a missing value,
+    (``waypoint_miss_m`` as a JSON list), ``run_wall_s`` and ``run_cpu_s`` (wall and CPU
+    time of building the controller and flying; CPU below wall means the core was shared). Floats are written exactly (``repr``), an empty field is a missing value,
     booleans are ``true``/``false``; one physical line per row. Every row is written
     with one ``write``, then flushed and ``fsync``-ed, so an interrupted sweep leaves at
     most one torn last line: :class:`RunTable` drops it on opening, and a sweep started
@@ -56,9 +56,9 @@ Back ends
 
 Run id
     The first 16 hex digits of the SHA-256 of the run's parameters as canonical JSON
-    (floats rounded to 1e-9), including a digest of the scenario's mission, limits,
-    controller and planner settings (:func:`scenario_digest`): the same run always
-    has the same id, in any process and on any machine.
+    (floats rounded to 1e-9), including a digest of everything in the scenario a run
+    does not set itself (:func:`scenario_digest`): the same run always has the same id,
+    in any process and on any machine, and a changed scenario never reuses old rows.
 """
 
 from __future__ import annotations
@@ -80,9 +80,9 @@ from typing import IO, Any
 
 import numpy as np
 
-from .commands.simulate import run_case as _run_case  # where one case is flown (may move)
 from .errors import ScenarioError, SimulationError
 from .metrics import Metrics
+from .runner import run_case as _run_case  # the one place a case is flown
 from .scenario import Scenario
 from .trajectory import Trajectory
 from .wind import Wind
@@ -114,10 +114,10 @@ PARAM_COLUMNS = ("run_id", "scenario", "scenario_digest", "mode", "plant", "wind
 METRIC_COLUMNS = tuple(f.name for f in fields(Metrics))
 
 #: Every column of the runs table, in order.
-COLUMNS = PARAM_COLUMNS + ("status", "error") + METRIC_COLUMNS + ("run_wall_s",)
+COLUMNS = PARAM_COLUMNS + ("status", "error") + METRIC_COLUMNS + ("run_wall_s", "run_cpu_s")
 
 #: Columns that measure wall time (they differ between two runs of the same parameters).
-TIMING_COLUMNS = ("solve_ms_median", "solve_ms_p99", "wall_s", "run_wall_s")
+TIMING_COLUMNS = ("solve_ms_median", "solve_ms_p99", "wall_s", "run_wall_s", "run_cpu_s")
 
 _ROUND = 9                     # decimals of the floats hashed into a run id
 _MAX_VALUES = 100_000          # largest grid one option may expand to
@@ -128,7 +128,7 @@ _TYPES: dict[str, str] = {
     "plant": "str", "wind_speed_mps": "float", "wind_from_deg": "float", "gusts": "str",
     "seed": "int", "start": "str", "start_x_m": "float", "start_y_m": "float",
     "start_z_m": "float", "start_heading_deg": "float", "duration_s": "float",
-    "status": "str", "error": "str", "run_wall_s": "float",
+    "status": "str", "error": "str", "run_wall_s": "float", "run_cpu_s": "float",
 }
 for _f in fields(Metrics):
     _TYPES[_f.name] = {"bool": "bool", "str": "str", "int": "int", "float": "float"}.get(
@@ -382,13 +382,18 @@ def _digest(obj: Any, n: int = 16) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:n]
 
 
+#: Simulation settings a sweep sets per run (left out of the scenario digest).
+_SWEPT = ("wind", "plant", "gusts", "seed", "path_start_heading")
+
+
 def scenario_digest(scenario: Scenario) -> str:
-    """Digest of what a sweep keeps fixed: mission, limits, controller, planner, events and
-    the simulation settings it does not sweep (``margin_s``); 16 hex digits."""
+    """Digest of what a sweep keeps fixed: every field of the scenario but its ``source``
+    and the simulation settings each run sets (wind, plant, gusts, seed, start heading);
+    16 hex digits."""
+    d = {f.name: getattr(scenario, f.name) for f in fields(scenario) if f.name != "source"}
     sim = scenario.simulation
-    return _digest({"mission": scenario.mission, "limits": scenario.limits,
-                    "controller": scenario.controller, "planner": scenario.planner,
-                    "events": list(scenario.events), "margin_s": sim.margin_s})
+    d["simulation"] = {f.name: getattr(sim, f.name) for f in fields(sim) if f.name not in _SWEPT}
+    return _digest(d)
 
 
 @dataclass(frozen=True)
@@ -643,7 +648,7 @@ def execute(run: Run, scenario: Scenario, trajectory: dict[str, Any] | Trajector
     """
     from threadpoolctl import threadpool_limits
 
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.thread_time()
     row: dict[str, Any] = {c: None for c in COLUMNS}
     row.update(run.params())
     try:
@@ -655,6 +660,7 @@ def execute(run: Run, scenario: Scenario, trajectory: dict[str, Any] | Trajector
     except Exception as e:  # noqa: BLE001 - a failed run is a result, not a crash
         row["status"], row["error"] = "failed", _one_line(e)
     row["run_wall_s"] = time.perf_counter() - t0
+    row["run_cpu_s"] = time.thread_time() - c0
     return row
 
 
