@@ -15,6 +15,7 @@ cores. Checks that every back end produced the same metrics. No assertion on spe
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import shutil
 import statistics
@@ -40,7 +41,12 @@ def timed(spec, traj, out: Path, **kw) -> tuple[float, list[dict]]:
 
 
 def metrics_of(rows: list[dict]) -> dict:
-    return {r["run_id"]: {c: r[c] for c in S.COLUMNS if c not in S.TIMING_COLUMNS} for r in rows}
+    """Rows by run id without the wall-time columns; NaN as a string so that it equals itself."""
+    def same(v):
+        return "nan" if isinstance(v, float) and math.isnan(v) else v
+
+    return {r["run_id"]: {c: same(r[c]) for c in S.COLUMNS if c not in S.TIMING_COLUMNS}
+            for r in rows}
 
 
 def main() -> None:

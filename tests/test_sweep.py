@@ -32,9 +32,14 @@ def pinned_run() -> S.Run:
                  None, None, None, None, 20.0)
 
 
+def _same(v):
+    return "nan" if isinstance(v, float) and math.isnan(v) else v
+
+
 def comparable(rows):
-    """Rows keyed by run id without the wall-time columns."""
-    return {r["run_id"]: {c: r[c] for c in S.COLUMNS if c not in S.TIMING_COLUMNS} for r in rows}
+    """Rows keyed by run id without the wall-time columns (NaN compares equal to NaN)."""
+    return {r["run_id"]: {c: _same(r[c]) for c in S.COLUMNS if c not in S.TIMING_COLUMNS}
+            for r in rows}
 
 
 @pytest.fixture(scope="module")
