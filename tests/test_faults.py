@@ -41,8 +41,9 @@ for _k in (BAD_INPUTS, FAULTS, CRASHES, LOST):
 CLEAN_PATH_TOL_M = 2.0
 #: Path error with every 5th QP failing (the shifted plan is flown open loop then) [m].
 FLAKY_PATH_TOL_M = 5.0
-#: Bound on the path error with noise and delay on top (the MPC's wind estimator sees
-#: the noise; see the report of the suite) [m].
+#: Bound on the path error with noise and delay on top [m]. Measured 88 m rms, 161 m max:
+#: the tracking MPC's wind estimator turns 5 cm position noise at Te = 0.01 s into a
+#: wind estimate of ~10 m/s (noise alone: 54 m rms; the 3-step delay alone: 5.5 m rms).
 NOISY_PATH_TOL_M = 250.0
 PAPER_TOML = Path(__file__).resolve().parents[1] / "src" / "flatmpc" / "scenarios" / "paper.toml"
 
@@ -129,8 +130,9 @@ def test_solver_failures_fall_back_and_are_counted(case, tmp_path, every):
     assert m.input_violation_max == 0.0 and m.rate_violation_max == 0.0
     assert np.all(np.isfinite(res.u))
     assert res.end == "end of reference"
-    if every > 1:       # feedback most of the time: the flight is flown as planned
-        assert m.completed and m.path_error_max_m < FLAKY_PATH_TOL_M, m
+    # every 5th: feedback most of the time; always: the reference input, open loop, on
+    # the nominal plant without wind -- both fly the plan
+    assert m.completed and m.path_error_max_m < FLAKY_PATH_TOL_M, m
 
 
 # ----------------------------------------------------------------- sensor faults
