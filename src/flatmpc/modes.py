@@ -28,9 +28,38 @@ def _tracking(scenario: Scenario, trajectory: Trajectory) -> Controller:
     return TrackingMPC(trajectory, scenario.limits, scenario.controller)
 
 
-#: Implemented modes.
+def _path(scenario: Scenario, trajectory: Trajectory) -> Controller:
+    from .pathmpc import make_path
+
+    return make_path(scenario, trajectory)
+
+
+def _speed(scenario: Scenario, trajectory: Trajectory) -> Controller:
+    from .pathmpc import make_speed
+
+    return make_speed(scenario, trajectory)
+
+
+def _speed_linear(scenario: Scenario, trajectory: Trajectory) -> Controller:
+    from .pathmpc import make_speed_linear
+
+    return make_speed_linear(scenario, trajectory)
+
+
+def _l1(scenario: Scenario, trajectory: Trajectory) -> Controller:
+    from .pathmpc import make_l1
+
+    return make_l1(scenario, trajectory)
+
+
+#: Implemented modes (the path-following ones are :mod:`flatmpc.pathmpc`'s factories,
+#: imported on first use so that the command line starts fast).
 MODES: dict[str, ModeFactory] = {
     "tracking": _tracking,
+    "path": _path,
+    "speed": _speed,
+    "speed-linear": _speed_linear,
+    "l1": _l1,
 }
 
 

@@ -1,0 +1,72 @@
+"""Per-step wall time of the path-following MPC modes (``path``, ``speed``, ``speed-linear``).
+
+Run: ``python benchmarks/bench_pathmpc.py [--steps N] [--wind 5@90]``. The reference is the
+paper scenario's (planned once); each mode flies it in closed loop on the 3-DOF plant under
+the wind from the start on the path, and ``controller.step`` is timed (the plant is not):
+re-timing (8.20), references, models and every QP solve of the step. BLAS is limited to
+one thread. Prints the median and the 99th percentile in ms, and the targets
+(``path`` <= 0.3 ms, ``speed`` and ``speed-linear`` <= 1 ms median); no assertion.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from flatmpc.commands.simulate import make_plant
+from flatmpc.linearize import air_relative_reference
+from flatmpc.pathmpc import PathMPC, SpeedLinearMPC, SpeedMPC
+from flatmpc.planner import plan
+from flatmpc.scenario import load_scenario
+from flatmpc.wind import parse_wind
+
+TARGET_MS = {"path": 0.3, "speed": 1.0, "speed-linear": 1.0}
+CLASSES = {"path": PathMPC, "speed": SpeedMPC, "speed-linear": SpeedLinearMPC}
+
+
+def bench(mode: str, scenario, traj, steps: int) -> np.ndarray:
+    """Step times [s] of ``mode`` over ``steps`` closed-loop steps."""
+    ctrl = CLASSES[mode](traj, scenario.limits, scenario.controller)
+    plant = make_plant(scenario)
+    t0 = np.array([traj.t0])
+    xw, uw = air_relative_reference(traj.system, traj.flags(t0, traj.system.q),
+                                    scenario.simulation.wind.vector, traj.state(t0))
+    va = float(np.clip(uw[0, 0], scenario.limits.airspeed_min, scenario.limits.airspeed_max))
+    plant.reset(np.array([xw[0, 0], xw[0, 1], traj.altitude]), float(xw[0, 2]), va)
+    Te = scenario.controller.Te
+    ctrl.reset(traj.t0, plant.output(), np.array([va, 0.0]))
+    times = np.empty(steps)
+    for k in range(steps):
+        y = plant.output()
+        t1 = time.perf_counter()
+        u = ctrl.step(traj.t0 + k * Te, y)
+        times[k] = time.perf_counter() - t1
+        plant.step(u, Te)
+    return times
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=6000, help="closed-loop steps per mode (default 6000)")
+    ap.add_argument("--wind", default="5@90", help="wind, e.g. 5@90 (default)")
+    args = ap.parse_args()
+    sc = load_scenario("paper")
+    sc = sc.with_(simulation=dataclasses.replace(sc.simulation, wind=parse_wind(args.wind)))
+    with threadpool_limits(limits=1, user_api="blas"):
+        traj = plan(sc.mission, sc.limits, sc.planner).trajectory
+        print(f"paper reference, {args.steps} steps per mode, wind {sc.simulation.wind.label()}, "
+              f"prediction steps {sc.controller.stage_dts}")
+        for mode in CLASSES:
+            ms = 1e3 * bench(mode, sc, traj, args.steps)
+            med, p99 = float(np.median(ms)), float(np.percentile(ms, 99))
+            ok = "ok" if med <= TARGET_MS[mode] else "ABOVE TARGET"
+            print(f"{mode:13s} step median {med:6.3f} ms  p99 {p99:6.3f} ms  "
+                  f"(target median <= {TARGET_MS[mode]} ms: {ok})")
+
+
+if __name__ == "__main__":
+    main()
