@@ -332,8 +332,6 @@ def test_bad_cli_input_is_one_line_naming_the_field(tmp_path):
         _check_one_line(r, field)
 
 
-@pytest.mark.xfail(strict=True, reason="argparse `choices` prints the usage block before the "
-                   "error line for an unknown --mode (cli/commands/simulate.py)")
 def test_unknown_mode_is_one_line():
     r = subprocess.run([sys.executable, "-m", "flatmpc.cli", "simulate", "--mode", "nope"],
                        capture_output=True, text=True, timeout=120, check=False)
@@ -341,3 +339,18 @@ def test_unknown_mode_is_one_line():
     FUZZ_COUNTS[BAD_INPUTS] += 1
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "--mode" in lines[0], r.stderr
+
+
+def test_cli_sensor_faults_keep_the_flight_and_the_metrics(tmp_path):
+    """Sensor faults configured from the command line: NaNs and outliers are rejected by the
+    guard the runner always installs; the metrics are computed on the positions used."""
+    r = subprocess.run([sys.executable, "-m", "flatmpc.cli", "simulate", "paper", "--nan-rate", "0.05",
+                        "--outlier-rate", "0.01", "--json", "--out", str(tmp_path)],
+                       capture_output=True, text=True, timeout=300, check=False)
+    assert r.returncode == 0, r.stderr
+    import json
+
+    m = json.loads(r.stdout)
+    FUZZ_COUNTS[FAULTS] += 1
+    assert m["completed"] and m["path_error_rms_m"] < 2.0 and m["rate_violation_max"] == 0.0
+    assert (tmp_path / "flight.csv").exists() and (tmp_path / "result.npz").exists()

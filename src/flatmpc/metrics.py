@@ -127,9 +127,15 @@ def path_distance(trajectory: Trajectory, points: np.ndarray) -> np.ndarray:
     lie on the other pass); around each the foot point is refined on the two adjacent
     chords, then by two Newton steps on ``(z(τ) − p)·ż(τ) = 0`` kept within the
     neighbouring samples, and the smallest distance is kept (the remaining error is far
-    below a millimetre); the ends of the path are honoured.
+    below a millimetre); the ends of the path are honoured. Non-finite points get NaN.
     """
     P = np.atleast_2d(np.asarray(points, float))[:, :2]
+    finite = np.all(np.isfinite(P), axis=1)
+    if not finite.all():
+        out = np.full(P.shape[0], np.nan)
+        if finite.any():
+            out[finite] = path_distance(trajectory, P[finite])
+        return out
     n = max(2, int(np.ceil(trajectory.length / _PATH_SPACING_M)) + 1)
     ts = trajectory.time_at_arc(np.linspace(0.0, trajectory.length, n))
     zs = trajectory.flat(ts)
@@ -189,6 +195,19 @@ def compute_metrics(result: SimResult, trajectory: Trajectory, limits: Limits,
         return Metrics(False, result.end, [], nan, nan, nan, nan, 0.0, 0.0, nan, nan, 0, 0,
                        float(result.wall_s), 0.0)
     p = result.y[:, :2]
+    if not np.all(np.isfinite(p)):
+        # corrupted measurements (sensor-fault runs): score the positions the controller
+        # used (``extras["y_used"]``, recorded by MeasurementGuard) where available; rows
+        # still non-finite take the last finite position before them
+        used = result.extras.get("y_used")
+        if used is not None:
+            p = np.asarray(used, float)[:, :2]
+        good = np.all(np.isfinite(p), axis=1)
+        if good.any() and not good.all():
+            idx = np.where(good, np.arange(n), 0)
+            idx = np.maximum.accumulate(idx)
+            idx[~good[idx]] = int(np.flatnonzero(good)[0])
+            p = p[idx]
     if references is not None and len(references) > 1:
         refs = [r[1] for r in references]
         idx = np.asarray(result.extras["reference"], int)

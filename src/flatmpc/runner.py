@@ -26,16 +26,26 @@ MAX_START_DISTANCE_M = 5000.0
 
 
 def make_plant(scenario: Scenario) -> Plant:
-    """The plant of ``scenario.simulation`` (the 6-DOF plant is imported only when asked for)."""
+    """The plant of ``scenario.simulation`` (the 6-DOF plant is imported only when asked for),
+    wrapped in :class:`~flatmpc.faults.SensorFaults` when sensor faults are configured."""
     sim, lim = scenario.simulation, scenario.limits
+    plant: Plant
     if sim.plant == "6dof":
         from .fixedwing_plant import FixedWingPlant
 
-        return FixedWingPlant(wind=sim.wind, gusts=sim.gusts, seed=sim.seed,
-                              airspeed=(lim.airspeed_min, lim.airspeed_max), bank=lim.bank)
-    from .plant import UAV3DOFPlant
+        plant = FixedWingPlant(wind=sim.wind, gusts=sim.gusts, seed=sim.seed,
+                               airspeed=(lim.airspeed_min, lim.airspeed_max), bank=lim.bank)
+    else:
+        from .plant import UAV3DOFPlant
 
-    return UAV3DOFPlant(wind=sim.wind, airspeed=(lim.airspeed_min, lim.airspeed_max), bank=lim.bank)
+        plant = UAV3DOFPlant(wind=sim.wind, airspeed=(lim.airspeed_min, lim.airspeed_max),
+                             bank=lim.bank)
+    if sim.noise_std is not None or sim.delay_steps or sim.nan_rate or sim.outlier_rate:
+        from .faults import SensorFaults
+
+        plant = SensorFaults(plant, noise_std=sim.noise_std, delay_steps=sim.delay_steps,
+                             nan_rate=sim.nan_rate, outlier_rate=sim.outlier_rate, seed=sim.seed)
+    return plant
 
 
 def references_from_meta(meta: dict[str, Any]) -> list[tuple[float, Trajectory, float]]:
@@ -87,6 +97,11 @@ def run_case(scenario: Scenario, trajectory: Trajectory, mode: str = "tracking",
             moving_target=scenario.moving_target)
     else:
         controller = make_controller(mode, scenario, trajectory)
+    # every measurement passes the guard: a NaN or out-of-range one never reaches a QP
+    from .faults import MeasurementGuard
+
+    inner = controller
+    controller = MeasurementGuard(controller, scenario.limits)
     plant = make_plant(scenario)
     heading = airspeed = None
     if start is None:
@@ -116,9 +131,9 @@ def run_case(scenario: Scenario, trajectory: Trajectory, mode: str = "tracking",
                    margin_s=scenario.simulation.margin_s, start=start, heading=heading,
                    airspeed=airspeed, meta=meta)
     if replanning:
-        switches = controller.switches
+        switches = inner.switches
         res.meta["replan"] = {
-            "records": [dict(r.__dict__) for r in controller.records],
+            "records": [dict(r.__dict__) for r in inner.records],
             "references": [{"t_switch": t if math.isfinite(t) else -1e300, "tau_switch": tau,
                             "trajectory": _jsonable(tr.to_dict())} for t, tr, tau in switches],
         }

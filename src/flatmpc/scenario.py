@@ -322,6 +322,12 @@ class SimulationSettings:
         Start of the vehicle in the path-following runs (the chapter's (−30, −800, 150)).
     path_start_heading : float or None
         Heading at ``path_start`` [rad]; ``None`` points it at the reference's start.
+    noise_std : tuple of 6 floats or None
+        Standard deviations of measurement noise on ``(x, y, Ψ, h, v_a, Φ)`` (m, rad, m/s).
+    delay_steps : int
+        Measurement delay in controller steps.
+    nan_rate, outlier_rate : float
+        Probability per step of a NaN entry / an out-of-range outlier in the measurement.
     """
 
     wind: Wind = Wind()
@@ -331,8 +337,20 @@ class SimulationSettings:
     margin_s: float = 30.0
     path_start: np.ndarray | None = None
     path_start_heading: float | None = None
+    noise_std: tuple[float, ...] | None = None
+    delay_steps: int = 0
+    nan_rate: float = 0.0
+    outlier_rate: float = 0.0
 
     def __post_init__(self) -> None:
+        if self.noise_std is not None:
+            ns = _vec("simulation.noise_std", list(self.noise_std), 6)
+            if np.any(ns < 0):
+                raise ScenarioError(f"simulation.noise_std: expected values >= 0, got {list(ns)}")
+            object.__setattr__(self, "noise_std", tuple(float(v) for v in ns))
+        _int("simulation.delay_steps", self.delay_steps, lo=0)
+        _num("simulation.nan_rate", self.nan_rate, lo=0.0, hi=1.0)
+        _num("simulation.outlier_rate", self.outlier_rate, lo=0.0, hi=1.0)
         if self.plant not in ("3dof", "6dof"):
             raise ScenarioError(f"simulation.plant: expected '3dof' or '6dof', got {self.plant!r}")
         if self.gusts not in ("none", "light", "moderate"):
@@ -428,7 +446,8 @@ class Scenario:
 _MISSION_KEYS = {"start", "start_heading", "start_airspeed", "waypoints"}
 _LIMIT_KEYS = {"airspeed", "bank", "airspeed_rate", "bank_rate"}
 _SIM_KEYS = {"wind", "wind_speed", "wind_from_deg", "plant", "gusts", "seed", "margin_s",
-             "path_start", "path_start_heading"}
+             "path_start", "path_start_heading", "noise_std", "delay_steps", "nan_rate",
+             "outlier_rate"}
 _TOP_KEYS = {"name", "mission", "limits", "controller", "planner", "simulation", "events",
              "moving_target"}
 

@@ -38,6 +38,13 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--gusts", choices=("none", "light", "moderate"), default=None,
                    help="Dryden turbulence preset on the 6-DOF plant (default: the scenario's, none)")
     p.add_argument("--seed", type=int, default=None, help="seed of the turbulence (default: the scenario's, 0)")
+    p.add_argument("--noise", metavar="SX,SY,SPSI,SH,SVA,SPHI", default=None,
+                   help="measurement noise standard deviations (m, rad, m/s)")
+    p.add_argument("--delay-steps", type=int, default=None, help="measurement delay [controller steps]")
+    p.add_argument("--nan-rate", type=float, default=None,
+                   help="probability per step of a NaN measurement entry (rejected by the guard)")
+    p.add_argument("--outlier-rate", type=float, default=None,
+                   help="probability per step of an out-of-range measurement (rejected by the guard)")
     p.add_argument("--out", metavar="DIR", help="write result.npz, flight.csv, metrics.json and figures")
     p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     p.set_defaults(func=run)
@@ -68,6 +75,20 @@ def _override(sc: Any, args: argparse.Namespace) -> Any:
         sim = dataclasses.replace(sim, plant=args.plant)
     if args.gusts is not None:
         sim = dataclasses.replace(sim, gusts=args.gusts)
+    faults: dict[str, Any] = {}
+    if args.noise is not None:
+        try:
+            faults["noise_std"] = tuple(float(v) for v in args.noise.split(","))
+        except ValueError:
+            raise ScenarioError(f"--noise: expected 6 comma-separated numbers, got {args.noise!r}") from None
+    for name in ("delay_steps", "nan_rate", "outlier_rate"):
+        if getattr(args, name) is not None:
+            faults[name] = getattr(args, name)
+    if faults:
+        try:
+            sim = dataclasses.replace(sim, **faults)
+        except ScenarioError as e:
+            raise ScenarioError(str(e).replace("simulation.", "--").replace("_", "-")) from None
     if args.seed is not None:
         if args.seed < 0:
             raise ScenarioError(f"--seed: expected an integer >= 0, got {args.seed}")

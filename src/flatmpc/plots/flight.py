@@ -64,7 +64,7 @@ def plot_flight_3d(result: SimResult, traj: Trajectory, path: str | Path,
     ax2.set_aspect("equal", adjustable="datalim")
     ax2.grid(alpha=0.3)
     d = path_distance(traj, result.y[:, :2])
-    ax2.set_title(f"top view: path error rms {np.sqrt(np.mean(d**2)):.2f} m, max {d.max():.2f} m",
+    ax2.set_title(f"top view: path error rms {np.sqrt(np.nanmean(d**2)):.2f} m, max {np.nanmax(d):.2f} m",
                   fontsize=11)
     ax2.legend(loc="best", fontsize=8)
     fig.tight_layout()
@@ -80,8 +80,8 @@ def plot_flights_3d(cases: Sequence[tuple[str, SimResult]], traj: Trajectory,
     for i, (label, res) in enumerate(cases):
         ax = fig.add_subplot(1, n, i + 1, projection="3d")
         d = path_distance(traj, res.y[:, :2])
-        _draw_3d(ax, res, traj, f"{label}\npath error rms {np.sqrt(np.mean(d**2)):.2f} m, "
-                 f"max {d.max():.1f} m", colours[i % len(colours)])
+        _draw_3d(ax, res, traj, f"{label}\npath error rms {np.sqrt(np.nanmean(d**2)):.2f} m, "
+                 f"max {np.nanmax(d):.1f} m", colours[i % len(colours)])
     fig.tight_layout()
     return save_figure(fig, path)
 
