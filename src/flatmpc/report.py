@@ -118,6 +118,22 @@ def _iqr(q: tuple[float, float, float], nd: int = 2) -> str:
     return f"{_f(q[1], nd)} [{_f(q[0], nd)}, {_f(q[2], nd)}]"
 
 
+def _timing_line(rows: Sequence[dict[str, Any]]) -> str:
+    wall = [r["run_wall_s"] for r in rows if r.get("run_wall_s")]
+    share = [r["run_cpu_s"] / r["run_wall_s"] for r in rows
+             if r.get("run_wall_s") and r.get("run_cpu_s") is not None]
+    if not wall:
+        return "- wall time per run: –"
+    line = f"- wall time per run: median {np.median(wall):.2f} s"
+    if share:
+        q = float(np.median(share))
+        line += f", CPU/wall median {q:.2f}"
+        if q < 0.9:
+            line += (" (the workers shared their cores with other processes: wall and solve "
+                     "times are inflated)")
+    return line
+
+
 def write_report(out_dir: str | os.PathLike[str], spec: SweepSpec, trajectory: Trajectory,
                  rows: Sequence[dict[str, Any]] | None = None, *, resimulate: bool = True,
                  command: str | None = None) -> Path:
@@ -172,6 +188,7 @@ def write_report(out_dir: str | os.PathLike[str], spec: SweepSpec, trajectory: T
          + (f" (the first {spec.duration_s:g} s of the mission)" if spec.duration_s else "")),
         (f"- runs: {len(rows)} of {len(runs)} in the table, {n_fail} failed (raised)"
          + ("" if len(rows) == len(runs) else " — **the sweep is incomplete**")),
+        _timing_line(rows),
         "",
         ("Metrics as defined in `flatmpc.metrics`; statistics over the runs that did not raise. "
          "Quartiles are written as median [25 %, 75 %]."),
