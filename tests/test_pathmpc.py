@@ -100,8 +100,9 @@ def test_speed_linear_needs_a_positive_alpha_weight(paper_scenario, paper_trajec
 
 
 # --------------------------------------------------------------------------- equivalences
-def test_alpha_fixed_at_one_reproduces_the_path_mode(paper_scenario, paper_trajectory):
-    sc = _scenario(paper_scenario, "5@90", alpha_bounds=(1.0, 1.0))
+@pytest.mark.parametrize("affine", ["reference", "cell"])
+def test_alpha_fixed_at_one_reproduces_the_path_mode(paper_scenario, paper_trajectory, affine):
+    sc = _scenario(paper_scenario, "5@90", alpha_bounds=(1.0, 1.0), affine=affine)
     runs = {cls.name: fly(cls(paper_trajectory, sc.limits, sc.controller), sc, paper_trajectory,
                           t_end=8.0)[0]
             for cls in (PathMPC, SpeedMPC, SpeedLinearMPC)}
@@ -139,6 +140,15 @@ def test_threshold_policy_retimes_only_when_far(paper_scenario, paper_trajectory
     np.testing.assert_array_equal(res.tau_c[retimed], res.tau[retimed])
     assert np.diff(res.tau).min() >= 0.0
     assert m.path_error_max_m < 1.0
+
+
+@pytest.mark.parametrize("cls", [PathMPC, SpeedLinearMPC])
+def test_time_varying_cells_and_cell_affine_terms(paper_scenario, paper_trajectory, cls):
+    sc = _scenario(paper_scenario, "5@90", model="time-varying", affine="cell")
+    res, m = fly(cls(paper_trajectory, sc.limits, sc.controller), sc, paper_trajectory,
+                 t_end=6.0)
+    assert m.solver_failures == 0 and m.path_error_max_m < 1.0
+    assert m.input_violation_max == 0.0 and m.rate_violation_max == 0.0
 
 
 # --------------------------------------------------------------------------- the α models

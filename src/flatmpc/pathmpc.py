@@ -183,6 +183,8 @@ class _Stages:
         self.groups = [(float(dt), np.flatnonzero(h == dt)) for dt in np.unique(h)]
         self.A = np.empty((n, 3, 3))
         self.B = np.zeros((n, 3, n_u))
+        self.fx = np.empty((n, 3))              # Voronoi features of the stages
+        self.fu = np.empty((n, 2))
         self.cells: np.ndarray | None = None
         self.wind_key: int | None = None       # tables' rebuild count the models are from
         self.P: np.ndarray | None = None
@@ -411,8 +413,7 @@ class PathMPC(TrackingMPC):
         n = st.n
         table = self.table
         if s.model == "time-varying" and n > 1:
-            fx = np.empty((n, 3))
-            fu = np.empty((n, 2))
+            fx, fu = st.fx, st.fu
             fx[0] = x
             fu[0] = self._u_prev
             fx[1:] = x_ref[1:n]
@@ -465,10 +466,12 @@ class PathMPC(TrackingMPC):
 
     def _solve(self, st: _Stages, x: np.ndarray, x_ref: np.ndarray, u_ref: np.ndarray,
                w_mod: np.ndarray, u_prev: np.ndarray, u_ref_qp: np.ndarray,
-               select: bool = True) -> MPCSolution:
-        """Cells (if ``select``), affine terms and the QP solve for one reference."""
+               select: bool = True, cd: np.ndarray | None = None) -> MPCSolution:
+        """Cells (if ``select``), affine terms (unless given) and the QP solve for one
+        reference."""
         changed, P = self._select(st, x, x_ref, u_ref) if select else (False, None)
-        cd = self._affine(st, x_ref, u_ref, w_mod)
+        if cd is None:
+            cd = self._affine(st, x_ref, u_ref, w_mod)
         if self.settings.affine == "reference":
             return st.mpc.solve(x, u_prev, st.A, st.B, None, x_ref, u_ref_qp, P=P,
                                 model_changed=changed, c=cd)
@@ -579,12 +582,49 @@ class SpeedMPC(PathMPC):
             J += float(eN @ st.P @ eN)
         return J + n * float(self.settings.alpha_weight) * (alpha - 1.0) ** 2
 
+    def _probe_references(self, st: _Stages, tau: float, alphas: tuple[float, ...],
+                          w_ref: np.ndarray, w_mod: np.ndarray
+                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """References ``(m, n+1, 3)``, ``(m, n+1, 2)`` and residuals ``c (m, n, 3)`` of
+        several α in one vectorised pass (what :meth:`_reference` and :meth:`_affine`
+        give one α at a time)."""
+        a = np.asarray(alphas, float)
+        n1 = st.n + 1
+        off = (a[:, None] * st.offsets[None, :]).ravel()
+        rep = np.repeat(a, n1)
+        timing = self.timing
+        if timing is not None:
+            taus = timing.advance(tau, off)
+            taus[::n1] = tau
+            sg, sl = timing.rate(taus)
+            x, u = self.sampler.reference(taus, w_ref, rep * sg, rep * sl)
+        else:
+            x, u = self.sampler.reference(tau + off, w_ref, rep, None)
+        x3 = x.reshape(a.size, n1, 3)
+        u3 = u.reshape(a.size, n1, 2)
+        if self.settings.affine != "reference":
+            return x3, u3, None
+        d = w_mod if (w_mod[0] != 0.0 or w_mod[1] != 0.0) else None
+        c = np.empty((a.size, st.n, 3))
+        for dt, ks in st.groups:
+            c[:, ks] = discretize(self.trajectory.system, x3[:, ks], u3[:, ks], dt,
+                                  self.settings.discretization, d)
+        c -= x3[:, 1:]
+        return x3, u3, c
+
     def _evaluate(self, st: _Stages, x: np.ndarray, tau: float, alpha: float,
-                  w_ref: np.ndarray, w_mod: np.ndarray) -> tuple[float, tuple[Any, ...]]:
-        """QP at one α (the cells are selected at the first evaluation of a step)."""
-        x_ref, u_ref = self._reference(st, tau, alpha, w_ref)
+                  w_ref: np.ndarray, w_mod: np.ndarray,
+                  given: tuple[np.ndarray, np.ndarray, np.ndarray | None] | None = None
+                  ) -> tuple[float, tuple[Any, ...]]:
+        """QP at one α (the cells are selected at the first evaluation of a step);
+        ``given`` = that α's reference and residual from :meth:`_probe_references`."""
+        if given is None:
+            x_ref, u_ref = self._reference(st, tau, alpha, w_ref)
+            cd = None
+        else:
+            x_ref, u_ref, cd = given
         sol = self._solve(st, x, x_ref, u_ref, w_mod, self._u_prev, u_ref[:st.n],
-                          select=self.evaluations == 0)
+                          select=self.evaluations == 0, cd=cd)
         cells = st.cells
         self.evaluations += 1
         if sol.status not in (SolverStatus.OK, SolverStatus.INACCURATE):
@@ -604,8 +644,11 @@ class SpeedMPC(PathMPC):
         h = min(self.path.alpha_step, 0.5 * (hi - lo))
         c = min(max(a0, lo + h), hi - h)               # probes inside the bounds
         tried: list[tuple[float, float, tuple[Any, ...]]] = []
-        for a in (c, c - h, c + h):                    # c first: warm start from the last step
-            J, r = self._evaluate(st, x, tau, a, w_ref, w_mod)
+        probes = (c, c - h, c + h)                     # c first: warm start from the last step
+        xs, us, cs = self._probe_references(st, tau, probes, w_ref, w_mod)
+        for i, a in enumerate(probes):
+            J, r = self._evaluate(st, x, tau, a, w_ref, w_mod,
+                                  (xs[i], us[i], None if cs is None else cs[i]))
             tried.append((J, a, r))
         J0, Jm, Jp = tried[0][0], tried[1][0], tried[2][0]
         curv = Jm - 2.0 * J0 + Jp
@@ -680,6 +723,15 @@ class SpeedLinearMPC(PathMPC):
 
     def _extra_columns(self, st: _Stages, cells: np.ndarray) -> None:
         np.multiply(self._b2_unit()[cells], st.h[:, None], out=st.B[:, :, 2])
+
+    def _affine(self, st: _Stages, x_ref: np.ndarray, u_ref: np.ndarray,
+                w_mod: np.ndarray) -> np.ndarray:
+        cd = super()._affine(st, x_ref, u_ref, w_mod)
+        if self.settings.affine != "reference":
+            # the QP adds B2 · α^j (α^j = 1, the reference value of the α input) to the
+            # cell's model: take it out of d so that α = 1 is the tracking model (8.13)
+            cd -= st.B[:, :, 2]
+        return cd
 
     def _plan(self, st: _Stages, x: np.ndarray, tau: float, w_ref: np.ndarray,
               w_mod: np.ndarray) -> tuple[MPCSolution, np.ndarray, np.ndarray, np.ndarray, float]:
