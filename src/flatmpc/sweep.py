@@ -39,7 +39,8 @@ Runs table (``DIR/runs.csv``)
     (:data:`PARAM_COLUMNS`), ``status`` (``"ok"`` or ``"failed"``), ``error`` (the
     exception of a failed run, one line), the metrics of :mod:`flatmpc.metrics`
     (``waypoint_miss_m`` as a JSON list), ``run_wall_s`` and ``run_cpu_s`` (wall and CPU
-    time of building the controller and flying; CPU below wall means the core was shared). Floats are written exactly (``repr``), an empty field is a missing value,
+    time of building the controller and flying; CPU below wall means the core was
+    shared). Floats are written exactly (``repr``), an empty field is a missing value,
     booleans are ``true``/``false``; one physical line per row. Every row is written
     with one ``write``, then flushed and ``fsync``-ed, so an interrupted sweep leaves at
     most one torn last line: :class:`RunTable` drops it on opening, and a sweep started
@@ -58,7 +59,15 @@ Run id
     The first 16 hex digits of the SHA-256 of the run's parameters as canonical JSON
     (floats rounded to 1e-9), including a digest of everything in the scenario a run
     does not set itself (:func:`scenario_digest`): the same run always has the same id,
-    in any process and on any machine, and a changed scenario never reuses old rows.
+    in any process and on any machine, and a changed scenario never reuses old rows
+    (a flatmpc version whose scenarios gain a setting gives new ids too: rows are reused
+    only for the same effective scenario). Rows of other ids stay in the table; the
+    report uses only the rows of the sweep it reports.
+
+Quick sweeps (``--duration``)
+    :func:`truncate_reference` cuts the reference to its first ``duration_s`` seconds;
+    the cut point becomes the last waypoint, so completion and waypoint misses keep their
+    meaning for the shortened mission.
 """
 
 from __future__ import annotations
