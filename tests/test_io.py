@@ -147,3 +147,14 @@ def test_write_json_handles_numpy(tmp_path):
     p = tmp_path / "m.json"
     write_json(p, {"a": np.float64(1.5), "b": np.arange(3), "c": np.bool_(True)})
     assert p.read_text().count("1.5") == 1
+
+
+def test_written_files_get_the_usual_permissions(tmp_path):
+    """Atomic writes go through mkstemp (mode 0600); the final file must get 0666 & ~umask."""
+    import os
+
+    from flatmpc.io import atomic_write_text, default_file_mode
+
+    p = tmp_path / "x.txt"
+    atomic_write_text(p, "hello\n")
+    assert (os.stat(p).st_mode & 0o777) == default_file_mode()

@@ -23,6 +23,9 @@ def save_figure(fig: "plt.Figure", path: str | Path, dpi: int = 130) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=path.suffix)
     os.close(fd)
+    from ..io import default_file_mode
+
+    os.chmod(tmp, default_file_mode())
     try:
         fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
         os.replace(tmp, path)
