@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from flatmpc.errors import InfeasibleTrajectoryError, ScenarioError
@@ -101,6 +101,16 @@ def missions(draw):
 
 @settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(missions())
+# regressions found by this test: a stopping flat output (arc-length inverse), then a
+# diverging time allocation whose tables would not fit in memory
+@example({"mission": {"start": [0.0, 0.0, 150.0],
+                      "waypoints": [[1.759, 9.7e-275], [9.81, 932.9562987837239],
+                                    [9.1e-243, -1323.228096259633],
+                                    [78.17287336848722, 181.82836787524525],
+                                    [4.0e-138, 680.7977745618587]],
+                      "start_heading": -0.8341744275447209},
+          "limits": {"airspeed": [10.0, 20.0], "bank": 0.6315585506740755,
+                     "airspeed_rate": 0.3333333333333333, "bank_rate": 0.01961836170322171}})
 def test_trajectory_generator_verifies_or_raises_typed(data):
     FUZZ_COUNTS["missions"] += 1
     try:

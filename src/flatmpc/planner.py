@@ -70,6 +70,7 @@ _KNOT_DT = 8.0                # s, largest knot spacing
 _PENALTY0 = 10.0              # first weight of a violated limit row (cost normalised to ~1)
 _ACCEL_WEIGHT = 1.0           # weight of the tangential acceleration (keeps v_a steady)
 _SCP_ITERS = 40
+_MAX_LENGTH_FACTOR = 20.0      # a path 20x its first length estimate has diverged
 _PROX0 = 1e-3
 _PROX_MAX = 10.0
 _DENSE_MAX = 240              # unknowns up to which the KKT system is solved dense
@@ -436,7 +437,8 @@ def _attempt(points: np.ndarray, seg_len: np.ndarray, cruise: float, degree: int
         traj = Trajectory(spline, UAV3DOF(), 0.0, times, points)
         rep = verify(traj, limits)
         L_new = _arc_lengths(qp.knots, degree, c, times)
-        if not np.all(np.isfinite(L_new)) or np.any(L_new <= 0):
+        if (not np.all(np.isfinite(L_new)) or np.any(L_new <= 0)
+                or np.sum(L_new) > _MAX_LENGTH_FACTOR * np.sum(seg_len)):
             break   # diverged: keep the (unverified) last trajectory as the failure report
         if np.max(np.abs(L_new - L) / L) < 1e-3:
             break

@@ -26,6 +26,7 @@ FORMAT_VERSION = 1
 
 # samples per knot span for the arc-length / heading tables
 _TABLE_PER_SPAN = 16
+_TABLE_MAX_PER_SPAN = 4096  # bounds the table of absurdly long knot spans
 _TABLE_DT = 0.1  # s, finest spacing needed for 1e-7 relative accuracy of t(s)
 
 
@@ -71,7 +72,8 @@ class Trajectory:
     def _build_tables(self) -> None:
         knots = np.unique(self.spline.t[self.spline.k:-self.spline.k])
         tt = np.unique(np.concatenate([
-            np.linspace(a, b, max(_TABLE_PER_SPAN, int(np.ceil((b - a) / _TABLE_DT))) + 1)
+            np.linspace(a, b, min(_TABLE_MAX_PER_SPAN,
+                                  max(_TABLE_PER_SPAN, int(np.ceil((b - a) / _TABLE_DT)))) + 1)
             for a, b in zip(knots[:-1], knots[1:])]))
         speed = self.speed(tt)
         # arc length by 5-point Gauss-Legendre on every table interval
