@@ -78,6 +78,8 @@ def _misses_in_window(res, traj):
     ({"max_advance": 0.0}, "path.max_advance"),
     ({"capture_distance": -1.0}, "path.capture_distance"),
     ({"capture_distance": float("nan")}, "path.capture_distance"),
+    ({"capture_max": 20.0}, "path.capture_max"),
+    ({"capture_gain": 0.0}, "path.capture_gain"),
     ({"alpha_step": 0.2, "alpha_trust": 0.1}, "path.alpha_trust"),
     ({"b2_form": "printed"}, "path.b2_form"),
     ({"horizon_rule": "sum"}, "path.horizon_rule"),
@@ -145,7 +147,7 @@ def test_threshold_policy_retimes_only_when_far(paper_scenario, paper_trajectory
 @pytest.mark.parametrize("cls", [PathMPC, SpeedLinearMPC])
 def test_time_varying_cells_and_cell_affine_terms(paper_scenario, paper_trajectory, cls):
     sc = _scenario(paper_scenario, "5@90", model="time-varying", affine="cell")
-    res, m = fly(cls(paper_trajectory, sc.limits, sc.controller), sc, paper_trajectory,
+    _, m = fly(cls(paper_trajectory, sc.limits, sc.controller), sc, paper_trajectory,
                  t_end=6.0)
     assert m.solver_failures == 0 and m.path_error_max_m < 1.0
     assert m.input_violation_max == 0.0 and m.rate_violation_max == 0.0
@@ -226,10 +228,15 @@ def test_far_start_joins_at_the_closest_point_and_caps_the_error(paper_scenario,
     d = np.hypot(*(paper_trajectory.flat(ts) - FAR_START[:2]).T)
     assert res.tau[0] == pytest.approx(ts[np.argmin(d)], abs=2e-3)
     assert res.extras["path_distance_m"][0] == pytest.approx(d.min(), abs=1e-3)
-    # the QP sees the vehicle capture_distance from its reference point, no farther
+    # the QP sees the vehicle at the capture offset from its reference point, no farther
     sol = ctrl.last_solution
     x_ref, _ = ctrl.last_reference
-    assert np.hypot(*(sol.x[0, :2] - x_ref[0, :2])) == pytest.approx(ctrl.path.capture_distance)
+    d_last = res.extras["path_distance_m"][-1]
+    seen = np.hypot(*(sol.x[0, :2] - x_ref[0, :2]))
+    assert seen == pytest.approx(ctrl.capture_offset(d_last))
+    p = ctrl.path
+    assert p.capture_distance <= seen <= p.capture_max < d_last
+    assert ctrl.capture_offset(10.0) == 10.0 and ctrl.capture_offset(1e4) == p.capture_max
     # τ does not race along the path while far away; the distance decreases
     dist = res.extras["path_distance_m"]
     assert np.diff(res.tau).max() <= ctrl.path.max_advance * sc.controller.Te + TOL_TAU
@@ -281,7 +288,7 @@ def test_paper_flight_path_beats_tracking_and_the_far_start_converges(paper_scen
     d = path_distance(traj, res.y[:, :2])
     far = np.flatnonzero(d > WAYPOINT_MISS_M)
     k_join = int(far[-1]) + 1                            # within 2 m from here on
-    assert k_join < res.steps and res.t[k_join] < 70.0
+    assert k_join < res.steps and res.t[k_join] < 60.0
     wt = np.asarray(traj.waypoint_times)[1:]
     wp = np.asarray(traj.waypoints)[1:, :2]
     ahead = wt > res.tau[k_join]

@@ -63,15 +63,22 @@ Far from the path (the chapter's start at (−30, −800, 150), Fig. 8.9)
       never binds there, and the window is far shorter than the time between two passes
       of a self-crossing path.
     * The MPC is a linearization about the reference, valid for errors of metres, not
-      hundreds of metres: farther than ``PathSettings.capture_distance`` from the
-      closest point, the measured position is moved toward the path so that the QP sees
-      an offset of exactly ``capture_distance`` (its cell is chosen there too). The MPC's
-      own feedback then flies a steady, straight intercept — the angle it would use at
-      that offset — and sees the true error once inside. ``capture_distance = 30 m`` keeps
-      the intercept (about 16°) within what the bank-rate limit can take out without
-      overshoot (the lateral speed ``v sin θ`` must be cancelled within 30 m at a lateral
-      jerk of at most ``g · bank_rate``); 45 m already overshoots by ~10 m and 60 m falls
-      into a rate-limited limit cycle (measured on the paper path).
+      hundreds of metres: at a distance ``d`` from the closest point larger than
+      ``e(d) = clip(capture_gain · d^(2/3), capture_distance, capture_max)``, the
+      measured position is moved toward the path so that the QP sees an offset of
+      exactly ``e(d)`` (its Voronoi cell is chosen there too). The MPC's own feedback
+      then flies a steady intercept at the angle it uses for that offset (roughly
+      proportional to it: about 16° at 30 m), and sees the true error once within
+      ``capture_distance``. Why this schedule: the lateral speed ``v sin θ`` of the
+      intercept must be cancelled before the path at a lateral jerk of at most
+      ``g · bank_rate`` (the bank-rate limit), which allows a closing speed growing like
+      ``(d² g Φ̇_max)^(1/3)``; so the offset shown grows like ``d^(2/3)``, from 30 m near
+      the path (a fixed 45 m already overshoots by ~10 m, a fixed 60 m falls into a
+      rate-limited limit cycle) to at most 60 m far away (about 30°, where the heading
+      linearization is still fair). Measured from (−30, −800) on the paper path: joined
+      within 2 m after 40–51 s under 5 m/s from the east and 8 m/s from the south-west
+      and the north (48–55 s with a fixed 30 m); the waypoints after the join are flown
+      within 1 m.
 """
 
 from __future__ import annotations
@@ -127,8 +134,12 @@ class PathSettings:
         τ advances at most ``max_advance · Te`` per step: the look-ahead window of the
         forward closest-point search (8.20), > 0 (see the module notes).
     capture_distance : float
-        Largest position error shown to the QP [m]; farther away the measured position
+        Position error shown to the QP unchanged [m]; farther away the measured position
         is moved toward the path (module notes). ``inf`` turns the capture off.
+    capture_max : float
+        Largest position error shown to the QP [m], >= ``capture_distance``.
+    capture_gain : float
+        ``γ`` of the offset ``γ d^(2/3)`` shown at a distance ``d`` [m^(1/3)], > 0.
     table_dt : float
         Step of the closest-point table [s] (capped at the window).
     alpha_step : float
@@ -145,6 +156,8 @@ class PathSettings:
 
     max_advance: float = 3.0
     capture_distance: float = 30.0
+    capture_max: float = 60.0
+    capture_gain: float = 1.1
     table_dt: float = 0.05
     alpha_step: float = 0.05
     alpha_trust: float = 0.1
@@ -158,6 +171,11 @@ class PathSettings:
                 and self.capture_distance > 0 and not math.isnan(self.capture_distance)):
             raise ScenarioError(f"path.capture_distance: expected a number > 0 m (inf for "
                                 f"no capture), got {self.capture_distance!r}")
+        if not (isinstance(self.capture_max, (int, float)) and not isinstance(self.capture_max, bool)
+                and self.capture_max >= self.capture_distance):
+            raise ScenarioError(f"path.capture_max: expected a number >= capture_distance = "
+                                f"{self.capture_distance} m, got {self.capture_max!r}")
+        _num("capture_gain", self.capture_gain)
         _num("table_dt", self.table_dt)
         _num("alpha_step", self.alpha_step)
         _num("alpha_trust", self.alpha_trust)
@@ -371,13 +389,21 @@ class PathMPC(TrackingMPC):
     def _next_horizon(self) -> int:
         return self.N
 
+    def capture_offset(self, distance: float) -> float:
+        """Position error shown to the QP at ``distance`` from the closest point [m]."""
+        p = self.path
+        if not distance > p.capture_distance:
+            return float(distance)
+        return min(max(p.capture_gain * distance ** (2.0 / 3.0), p.capture_distance),
+                   p.capture_max)
+
     def _capture(self, y: np.ndarray, tau: float) -> np.ndarray:
         """The state shown to the QP: the measurement, moved toward the path when far."""
         xv = self._x_virtual
         xv[:] = y[:3]
         d = self.retimer.distance
-        cap = self.path.capture_distance
-        if d > cap:
+        if d > self.path.capture_distance:
+            cap = self.capture_offset(d)
             z = self.closest.point(tau)
             k = 1.0 - cap / d
             xv[0] -= k * (xv[0] - z[0])
