@@ -5,7 +5,8 @@ paper scenario's (planned once); each mode flies it in closed loop on the 3-DOF 
 the wind from the start on the path, and ``controller.step`` is timed (the plant is not):
 re-timing (8.20), references, models and every QP solve of the step. BLAS is limited to
 one thread. Prints the median and the 99th percentile in ms, and the targets
-(``path`` <= 0.3 ms, ``speed`` and ``speed-linear`` <= 1 ms median); no assertion.
+(``path`` <= 0.3 ms, ``speed`` and ``speed-linear`` <= 1 ms median); the tracking step is
+timed the same way first, for scale (the machine's speed varies). No assertion.
 """
 
 from __future__ import annotations
@@ -19,13 +20,15 @@ from threadpoolctl import threadpool_limits
 
 from flatmpc.commands.simulate import make_plant
 from flatmpc.linearize import air_relative_reference
+from flatmpc.mpc import TrackingMPC
 from flatmpc.pathmpc import PathMPC, SpeedLinearMPC, SpeedMPC
 from flatmpc.planner import plan
 from flatmpc.scenario import load_scenario
 from flatmpc.wind import parse_wind
 
 TARGET_MS = {"path": 0.3, "speed": 1.0, "speed-linear": 1.0}
-CLASSES = {"path": PathMPC, "speed": SpeedMPC, "speed-linear": SpeedLinearMPC}
+CLASSES = {"tracking": TrackingMPC, "path": PathMPC, "speed": SpeedMPC,
+           "speed-linear": SpeedLinearMPC}
 
 
 def bench(mode: str, scenario, traj, steps: int) -> np.ndarray:
@@ -63,9 +66,12 @@ def main() -> None:
         for mode in CLASSES:
             ms = 1e3 * bench(mode, sc, traj, args.steps)
             med, p99 = float(np.median(ms)), float(np.percentile(ms, 99))
-            ok = "ok" if med <= TARGET_MS[mode] else "ABOVE TARGET"
-            print(f"{mode:13s} step median {med:6.3f} ms  p99 {p99:6.3f} ms  "
-                  f"(target median <= {TARGET_MS[mode]} ms: {ok})")
+            if mode in TARGET_MS:
+                ok = "ok" if med <= TARGET_MS[mode] else "ABOVE TARGET"
+                note = f"(target median <= {TARGET_MS[mode]} ms: {ok})"
+            else:
+                note = "(for scale: the tracking step on this machine now)"
+            print(f"{mode:13s} step median {med:6.3f} ms  p99 {p99:6.3f} ms  {note}")
 
 
 if __name__ == "__main__":

@@ -21,7 +21,9 @@ of the reference.
     chosen each step by a scalar search on the exact cost of (8.22): the QP is solved at
     ``α_prev − h``, ``α_prev`` and ``α_prev + h`` (warm started), the parabola through the
     three optimal costs gives a candidate (kept within ``α_prev ± alpha_trust``), which is
-    solved too, and the best of the four is applied. The cost compared is the QP's own
+    solved too unless it lies within ``alpha_tol`` of a probe, and the best of the three
+    or four is applied (the search's resolution is ``alpha_tol``; the cost is flat in α
+    near its minimum). The cost compared is the QP's own
     objective (state, terminal, input and input-rate terms) plus
     ``N · alpha_weight · (α − 1)²`` — (8.33)'s ``Σ_s ‖α(k+s) − 1‖`` for one α per horizon.
 
@@ -94,7 +96,7 @@ from .controller import SolverStatus, StepInfo
 from .errors import ScenarioError
 from .guidance import L1Guidance
 from .limits import Limits
-from .linearize import discretize
+from .linearize import _uav_step, discretize
 from .mpc import LinearMPC, MPCSolution, TrackingMPC
 from .pathfollow import ClosestPoint, Retimer, RetimingPolicy
 from .scenario import ControllerSettings, Scenario
@@ -146,6 +148,10 @@ class PathSettings:
         ``speed``: offset ``h`` of the two probes around the previous α, > 0.
     alpha_trust : float
         ``speed``: largest change of α in one step, >= ``alpha_step``.
+    alpha_tol : float
+        ``speed``: resolution of the search — the parabola's vertex is solved only when it
+        is farther than this from every probe (otherwise the nearest probe is taken),
+        in ``[0, alpha_step)``.
     b2_form : {"taylor", "chapter"}
         ``speed-linear``: the α column, ``∂f_d/∂α`` (Taylor, default) or the chapter's
         printed (8.32).
@@ -161,6 +167,7 @@ class PathSettings:
     table_dt: float = 0.05
     alpha_step: float = 0.05
     alpha_trust: float = 0.1
+    alpha_tol: float = 0.01
     b2_form: str = "taylor"
     horizon_rule: str = "cumulative"
 
@@ -182,6 +189,10 @@ class PathSettings:
         if self.alpha_trust < self.alpha_step:
             raise ScenarioError(f"path.alpha_trust: expected a value >= alpha_step = "
                                 f"{self.alpha_step}, got {self.alpha_trust!r}")
+        if not (isinstance(self.alpha_tol, (int, float)) and not isinstance(self.alpha_tol, bool)
+                and 0.0 <= self.alpha_tol < self.alpha_step):
+            raise ScenarioError(f"path.alpha_tol: expected a number in [0, alpha_step = "
+                                f"{self.alpha_step}), got {self.alpha_tol!r}")
         if self.b2_form not in ("taylor", "chapter"):
             raise ScenarioError(f"path.b2_form: expected 'taylor' or 'chapter', got {self.b2_form!r}")
         if self.horizon_rule not in ("cumulative", "mean"):
@@ -258,6 +269,7 @@ class PathMPC(TrackingMPC):
         window = p.max_advance * self.Te
         self.closest = ClosestPoint(trajectory, window_s=window, table_dt=min(p.table_dt, window))
         self.retimer = Retimer(self.closest, self.Te, RetimingPolicy(s.retime_threshold))
+        self._threshold = float(s.retime_threshold)
         self._osqp_settings = osqp_settings
         self._h_nominal = np.asarray(s.stage_dts, float)
         self._span = float(self._h_nominal.sum())
@@ -383,7 +395,9 @@ class PathMPC(TrackingMPC):
     def _retime(self, y: np.ndarray, dt: float) -> float:
         """The virtual time of this step: (8.34)'s advance, then (8.20) per the policy."""
         if dt > 0.0:
-            self._tau = self.retimer.step(y[:2], self.alpha * self._rate(self._tau))
+            # the advance α σ Te only matters when the policy may skip the re-timing
+            rate = self.alpha * self._rate(self._tau) if self._threshold > 0.0 else self.alpha
+            self._tau = self.retimer.step(y[:2], rate)
         return self._tau
 
     def _next_horizon(self) -> int:
@@ -446,7 +460,10 @@ class PathMPC(TrackingMPC):
             fu[1:] = u_ref[1:n]
             cells = table.select(fx, fu)
         else:
-            cells = np.repeat(table.select(x[None, :], self._u_prev[None, :]), n)
+            j = table.select_one(x, self._u_prev)
+            if st.cells is not None and st.wind_key == self.rebuilds and st.cells[0] == j:
+                return False, None
+            cells = np.full(n, j)
         key = self.rebuilds
         if st.cells is not None and st.wind_key == key and np.array_equal(cells, st.cells):
             return False, None
@@ -463,6 +480,18 @@ class PathMPC(TrackingMPC):
         st.P = last.terminal_costs(self.Q, self.R)[cells[-1]]
         return True, st.P
 
+    def _f_d(self, st: _Stages, x: np.ndarray, u: np.ndarray, w: np.ndarray) -> np.ndarray:
+        """``f^d`` of every stage with its own step, ``x (..., n, 3)`` → ``(..., n, 3)``."""
+        sys_ = self.trajectory.system
+        d = w if (w[0] != 0.0 or w[1] != 0.0) else None
+        if self._uav:                           # the tracking controller's closed form
+            return _uav_step(sys_, x, u, st.h, self.settings.discretization, d)  # type: ignore[arg-type]
+        out = np.empty(x.shape)
+        for dt, ks in st.groups:
+            out[..., ks, :] = discretize(sys_, x[..., ks, :], u[..., ks, :], dt,
+                                         self.settings.discretization, d)
+        return out
+
     def _affine(self, st: _Stages, x_ref: np.ndarray, u_ref: np.ndarray,
                 w_mod: np.ndarray) -> np.ndarray:
         """``c`` (the model's residual along the reference, ``affine = "reference"``) or
@@ -471,11 +500,7 @@ class PathMPC(TrackingMPC):
         s = self.settings
         if s.affine == "reference":
             # expansion about the reference: c_k = f^d(x_k^ref, u_k^ref, w) − x_{k+1}^ref
-            d = w_mod if (w_mod[0] != 0.0 or w_mod[1] != 0.0) else None
-            c = np.empty((n, 3))
-            for dt, ks in st.groups:
-                c[ks] = discretize(self.trajectory.system, x_ref[ks], u_ref[ks], dt,
-                                   s.discretization, d)
+            c = self._f_d(st, x_ref[:n], u_ref[:n], w_mod)
             c -= x_ref[1:n + 1]
             return c
         cells = st.cells
@@ -630,11 +655,7 @@ class SpeedMPC(PathMPC):
         u3 = u.reshape(a.size, n1, 2)
         if self.settings.affine != "reference":
             return x3, u3, None
-        d = w_mod if (w_mod[0] != 0.0 or w_mod[1] != 0.0) else None
-        c = np.empty((a.size, st.n, 3))
-        for dt, ks in st.groups:
-            c[:, ks] = discretize(self.trajectory.system, x3[:, ks], u3[:, ks], dt,
-                                  self.settings.discretization, d)
+        c = self._f_d(st, x3[:, :-1], u3[:, :-1], w_mod)
         c -= x3[:, 1:]
         return x3, u3, c
 
@@ -684,7 +705,7 @@ class SpeedMPC(PathMPC):
         else:                                          # concave or a failed probe: go downhill
             a_new = c - trust if Jm < Jp else c + trust
         a_new = min(max(a_new, a0 - trust, lo), a0 + trust, hi)
-        if min(abs(a_new - a) for _, a, _ in tried) > 1e-3 * h:
+        if min(abs(a_new - a) for _, a, _ in tried) > self.path.alpha_tol:
             J, r = self._evaluate(st, x, tau, a_new, w_ref, w_mod)
             tried.append((J, a_new, r))
         J, _, best = min(tried, key=lambda v: v[0])
