@@ -81,6 +81,7 @@ def _misses_in_window(res, traj):
     ({"capture_max": 20.0}, "path.capture_max"),
     ({"capture_gain": 0.0}, "path.capture_gain"),
     ({"alpha_step": 0.2, "alpha_trust": 0.1}, "path.alpha_trust"),
+    ({"alpha_tol": 0.05}, "path.alpha_tol"),
     ({"b2_form": "printed"}, "path.b2_form"),
     ({"horizon_rule": "sum"}, "path.horizon_rule"),
 ])

@@ -81,6 +81,16 @@ Far from the path (the chapter's start at (−30, −800, 150), Fig. 8.9)
       within 2 m after 40–51 s under 5 m/s from the east and 8 m/s from the south-west
       and the north (48–55 s with a fixed 30 m); the waypoints after the join are flown
       within 1 m.
+
+Measured (3-DOF plant, paper reference, default controller; ``benchmarks/table_modes.py``)
+    Under no wind, 5 m/s from the east and 8 m/s from the south-west and the north, the
+    path error rms of ``path`` (0.25, 0.22, 0.20, 0.21 m) is that of ``tracking`` (0.26,
+    0.24, 0.18, 0.20 m) within ±10 %: with the wind-aware reference and the wind-feasible
+    timing the tracking controller does not lag, so re-timing has little to remove.
+    ``speed`` and ``speed-linear`` are within a few per cent of ``path`` (the chapter's
+    "no discernible difference"). The printed (8.32) as the α column (``b2_form =
+    "chapter"``) leaves the path by 46 m rms under 5 m/s from the east; the adaptive
+    horizon changes the rms by a few per cent.
 """
 
 from __future__ import annotations
