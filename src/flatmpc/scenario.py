@@ -317,7 +317,8 @@ class SimulationSettings:
     seed : int
         Seed of every random generator of the run.
     margin_s : float
-        Time simulated past the end of the reference [s].
+        Time simulated past the end of the reference [s] (under strong wind the
+        wind-feasible timing flies the reference up to ~30 % slower than planned).
     path_start : ndarray (3,) or None
         Start of the vehicle in the path-following runs (the chapter's (−30, −800, 150)).
     path_start_heading : float or None
@@ -334,7 +335,7 @@ class SimulationSettings:
     plant: str = "3dof"
     gusts: str = "none"
     seed: int = 0
-    margin_s: float = 30.0
+    margin_s: float = 120.0
     path_start: np.ndarray | None = None
     path_start_heading: float | None = None
     noise_std: tuple[float, ...] | None = None

@@ -135,6 +135,10 @@ def run(args: argparse.Namespace) -> int:
         title = f"{sc.name}, {args.mode}, {sc.simulation.plant}, {sc.simulation.wind.label()}"
         plot_flight_3d(res, traj, out / "flight_3d.png", title)
         plot_errors_inputs(res, traj, sc.limits, out / "errors_inputs.png", title)
+        if args.mode in ("path", "speed", "speed-linear"):
+            from ..plots.pathfollow import plot_retiming
+
+            plot_retiming(res, out / "retiming.png", title)
         if "replan" in res.meta:
             from ..plots.replan import plot_replanned_flight
             from ..runner import references_from_meta
