@@ -81,3 +81,12 @@ def test_moving_target_is_reached():
     # the target keeps moving during the last leg; it was aimed at less than one
     # replanning period before the end
     assert np.hypot(*(res.y[-1, :2] - final_target[:2])) < 50.0 + 3.0 * sc.moving_target.replan_period
+
+
+@pytest.mark.parametrize("mode", ["path", "l1"])
+def test_replan_works_for_the_path_following_modes(replan_turn, mode):
+    sc, traj = replan_turn
+    res, met = run_case(sc, traj, mode)
+    assert len(references_from_meta(res.meta)) == 2
+    assert met.completed and met.rate_violation_max == 0.0 and met.input_violation_max == 0.0
+    assert np.hypot(*(res.y[-1, :2] - np.array([300.0, 300.0]))) < 50.0
