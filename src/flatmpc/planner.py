@@ -60,7 +60,7 @@ from .trajectory import Trajectory
 __all__ = ["plan", "plan_trajectory", "plan_scenario", "verify", "Plan", "VerificationReport",
            "CONSTRAINTS"]
 
-#: Names of the verified limits, in report order.
+#: Names of the verified limits, in report order (each is the :class:`Limits` field holding it).
 CONSTRAINTS = ("airspeed_min", "airspeed_max", "bank", "airspeed_rate", "bank_rate")
 
 _COLLOCATION_PER_SPAN = 6     # constraint points per knot span
@@ -189,13 +189,11 @@ def verify(traj: Trajectory, limits: Limits, points_per_span: int | None = None)
         "airspeed_rate": np.abs(du[:, 0]) - limits.airspeed_rate,
         "bank_rate": np.abs(du[:, 1]) - limits.bank_rate,
     }
-    scale = {"airspeed_min": limits.airspeed_min, "airspeed_max": limits.airspeed_max,
-             "bank": limits.bank, "airspeed_rate": limits.airspeed_rate, "bank_rate": limits.bank_rate}
     excess, worst_t = {}, {}
     for name, v in vals.items():
         i = int(np.argmax(v))
         e = float(v[i])
-        excess[name] = e if e > _VERIFY_TOL * scale[name] else 0.0
+        excess[name] = e if e > _VERIFY_TOL * getattr(limits, name) else 0.0
         worst_t[name] = float(tt[i])
     wp_err = float(np.max(np.hypot(*(traj.flat(traj.waypoint_times) - traj.waypoints[:, :2]).T)))
     return VerificationReport(
@@ -211,7 +209,6 @@ class _SplineQP:
 
     def __init__(self, points: np.ndarray, times: np.ndarray, degree: int, start_flags: np.ndarray,
                  limits: Limits, margin: float) -> None:
-        self.points, self.times, self.k = points, times, degree
         n_int = np.maximum(_INTERIOR_KNOTS, np.ceil(np.diff(times) / _KNOT_DT).astype(int) - 1)
         self.knots = clamped_knots(times, degree, n_int)
         self.n_c = len(self.knots) - degree - 1
@@ -219,7 +216,8 @@ class _SplineQP:
         tg = np.concatenate([np.linspace(a, b, _COLLOCATION_PER_SPAN, endpoint=False)
                              for a, b in zip(spans[:-1], spans[1:])] + [spans[-1:]])
         self.tg = tg
-        self.D = [basis_matrix(self.knots, degree, tg, nu) for nu in range(4)]
+        # derivative bases 1..3 (the limits need ż, z̈, z⃛; positions are equality rows)
+        self.D = {nu: basis_matrix(self.knots, degree, tg, nu) for nu in (1, 2, 3)}
         # banded: each row touches degree+1 coefficients; sparse keeps the cost linear in
         # the number of waypoints
         pattern = sp.csr_matrix((np.abs(self.D[1]) + np.abs(self.D[2]) + np.abs(self.D[3])) > 0)
@@ -235,7 +233,6 @@ class _SplineQP:
         XY = sp.hstack([X, Y], format="csr")
         XY.sort_indices()
         self.pperm = XY.data.astype(np.int64) - 1
-        n_g = tg.size
         self.M_indices = np.tile(XY.indices, 4)
         self.M_indptr = np.concatenate([XY.indptr[:-1] + i * XY.nnz for i in range(4)] + [[4 * XY.nnz]])
         # equality constraints (per axis, identical rows for x and y)
@@ -288,7 +285,7 @@ class _SplineQP:
     def rows(self, c_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Limit rows linearised at ``c_prev``: ``(M (4 n_g, 2 n_c), lo, hi)`` in units of
         their limits (rows: airspeed, airspeed rate, bank, bank rate)."""
-        D0, D1, D2, D3 = self.D
+        D1, D2, D3 = self.D[1], self.D[2], self.D[3]
         zd, zdd = D1 @ c_prev, D2 @ c_prev
         v = np.maximum(np.hypot(zd[:, 0], zd[:, 1]), 1e-6)
         e = zd / v[:, None]
@@ -400,8 +397,8 @@ def _initial_lengths(points: np.ndarray, heading0: float, chord: np.ndarray, lim
 
 def _attempt(points: np.ndarray, seg_len: np.ndarray, cruise: float, degree: int,
              start_flags: np.ndarray | None, heading0: float, v_start: float | None, limits: Limits,
-             margin: float) -> tuple[Trajectory, VerificationReport, int, np.ndarray, float]:
-    """Plan for one cruise speed; returns (trajectory, report, qp solves, seg lengths, max violation)."""
+             margin: float) -> tuple[Trajectory, VerificationReport, int, np.ndarray]:
+    """Plan for one cruise speed; returns (trajectory, report, qp solves, seg lengths)."""
     solves = 0
     L = seg_len.copy()
     if start_flags is None:   # steady, wings-level start
@@ -432,7 +429,6 @@ def _attempt(points: np.ndarray, seg_len: np.ndarray, cruise: float, degree: int
                 break   # no progress even with tiny steps: this allocation is infeasible
             weights = np.where(bad, np.maximum(weights * 4.0, _PENALTY0), weights)
         solves += qp.solves
-        smax = float(viol.max())
         spline = BSpline(qp.knots, c, degree, extrapolate=False)
         traj = Trajectory(spline, UAV3DOF(), 0.0, times, points)
         rep = verify(traj, limits)
@@ -443,7 +439,7 @@ def _attempt(points: np.ndarray, seg_len: np.ndarray, cruise: float, degree: int
         if np.max(np.abs(L_new - L) / L) < 1e-3:
             break
         L = L_new
-    return traj, rep, solves, L, smax
+    return traj, rep, solves, L
 
 
 def plan(mission: Mission, limits: Limits = Limits(), settings: PlannerSettings = PlannerSettings(),
@@ -525,8 +521,7 @@ def plan(mission: Mission, limits: Limits = Limits(), settings: PlannerSettings 
         return res
 
     def rel_excess(rep: VerificationReport) -> float:
-        return max(rep.excess[k] / getattr(limits, "bank" if k == "bank" else k)
-                   for k in rep.excess)
+        return max(rep.excess[k] / getattr(limits, k) for k in rep.excess)
 
     failures: list[tuple] = []
     if settings.objective == "smoothness":
@@ -569,16 +564,13 @@ def plan(mission: Mission, limits: Limits = Limits(), settings: PlannerSettings 
     if best is None:
         v_f, res_f = min(failures, key=lambda f: rel_excess(f[1][1]))
         _raise_infeasible(res_f[0], res_f[1], limits)
-    v, (traj, rep, _, _, _) = best
+    v, (traj, rep, _, _) = best
     traj = Trajectory(traj.spline, traj.system, altitude, traj.waypoint_times, traj.waypoints)
     return Plan(traj, rep, time.perf_counter() - t_start, float(v), solves)
 
 
 def _raise_infeasible(traj: Trajectory, rep: VerificationReport, limits: Limits) -> None:
-    name = max(rep.excess, key=lambda k: rep.excess[k] / {
-        "airspeed_min": limits.airspeed_min, "airspeed_max": limits.airspeed_max,
-        "bank": limits.bank, "airspeed_rate": limits.airspeed_rate,
-        "bank_rate": limits.bank_rate}[k])
+    name = max(rep.excess, key=lambda k: rep.excess[k] / getattr(limits, k))
     t = rep.worst_time[name]
     wp = int(np.argmin(np.abs(traj.waypoint_times - t)))
     unit = {"airspeed_min": "m/s", "airspeed_max": "m/s", "bank": "rad",

@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from .errors import ScenarioError
-from .metrics import Metrics, compute_metrics
+from .metrics import Metrics, compute_metrics, path_distance
 from .plant import Plant
 from .scenario import Scenario
 from .sim import SimResult, simulate
@@ -113,8 +113,6 @@ def run_case(scenario: Scenario, trajectory: Trajectory, mode: str = "tracking",
         airspeed = float(np.clip(uw[0, 0], lim.airspeed_min, lim.airspeed_max))
     else:
         start = np.asarray(start, float)
-        from .metrics import path_distance
-
         d = float(path_distance(trajectory, start[None, :2])[0]) if np.all(np.isfinite(start)) else math.inf
         if d > MAX_START_DISTANCE_M:
             raise ScenarioError(f"--start: {start.tolist()} is {d:.0f} m from the reference path; "
