@@ -505,6 +505,21 @@ class LinearizationTable:
         """Voronoi cell (8.15)–(8.16) of each pair: index of the nearest point, shape ``(m,)``."""
         return self.tree.query(self.features(x, u))[1]
 
+    def select_stages(self, x: np.ndarray, u_prev: np.ndarray, x_ref: np.ndarray,
+                      u_ref: np.ndarray, fx: np.ndarray, fu: np.ndarray) -> np.ndarray:
+        """Cells of the stages of a horizon (the time-varying model): stage 0 by the
+        measured state and the last applied input, stage k >= 1 by its reference point.
+
+        ``fx (n, n_x)`` and ``fu (n, n_u)`` are the caller's preallocated feature buffers
+        (``n`` stages); returns the cells, shape ``(n,)``.
+        """
+        n = fx.shape[0]
+        fx[0] = x
+        fu[0] = u_prev
+        fx[1:] = x_ref[1:n]
+        fu[1:] = u_ref[1:n]
+        return self.select(fx, fu)
+
     def select_one(self, x: np.ndarray, u: np.ndarray) -> int:
         """:meth:`select` for one pair ``x (n_x,)``, ``u (n_u,)`` (the per-step call)."""
         xl = x.tolist()

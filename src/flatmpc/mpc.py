@@ -1161,12 +1161,7 @@ class TrackingMPC(Controller):
         x = y[:3]
         N = self.N
         if s.model == "time-varying" and N > 1:
-            fx, fu = self._feat_x, self._feat_u
-            fx[0] = x
-            fu[0] = self._u_prev
-            fx[1:] = x_ref[1:N]
-            fu[1:] = u_ref[1:N]
-            cells = table.select(fx, fu)
+            cells = table.select_stages(x, self._u_prev, x_ref, u_ref, self._feat_x, self._feat_u)
             changed = self._cells is None or not np.array_equal(cells, self._cells)
         else:
             j = table.select_one(x, self._u_prev)

@@ -463,12 +463,7 @@ class PathMPC(TrackingMPC):
         n = st.n
         table = self.table
         if s.model == "time-varying" and n > 1:
-            fx, fu = st.fx, st.fu
-            fx[0] = x
-            fu[0] = self._u_prev
-            fx[1:] = x_ref[1:n]
-            fu[1:] = u_ref[1:n]
-            cells = table.select(fx, fu)
+            cells = table.select_stages(x, self._u_prev, x_ref, u_ref, st.fx, st.fu)
         else:
             j = table.select_one(x, self._u_prev)
             if st.cells is not None and st.wind_key == self.rebuilds and st.cells[0] == j:
