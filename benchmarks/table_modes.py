@@ -34,7 +34,8 @@ CASES = ([("paper", m) for m in ("tracking", "path", "speed", "speed-linear", "l
 FAR_START = "-30,-800,150"
 FAR_CASES = ("path", "speed", "speed-linear", "l1")
 #: Time flown past the end of the reference: under 8 m/s the wind-feasible timing flies
-#: the paper path in up to ~200 s (146 s nominal), longer than the scenarios' 30 s margin.
+#: the paper path in up to ~200 s (146 s nominal); pinned here to the 120 s that is now
+#: also the scenarios' default, so the table does not move with that default.
 MARGIN_S = 120.0
 COLUMNS = ("completed", "max_waypoint_miss_m", "path_error_rms_m", "path_error_max_m",
            "flight_time_s", "solve_ms_median")
