@@ -302,6 +302,23 @@ def test_wind_estimator_recovers_a_steady_wind_on_the_3dof_plant():
     np.testing.assert_allclose(est.estimate, w.vector, atol=1e-4)
 
 
+def test_wind_estimator_ignores_a_repeated_measurement_at_a_rounding_step():
+    """A controller re-started at the time of its next step (a replanning switch) sees
+    the same measurement twice, ``dt`` ~1e-15 s apart: no wind of the vehicle's airspeed
+    may come out of dividing zero displacement by that."""
+    w = Wind.from_meteo(4.0, 0.0)
+    plant = UAV3DOFPlant(wind=w)
+    plant.reset(np.array([0.0, 0.0, 100.0]), 2.3, 24.0)
+    est = WindEstimator(2.0)
+    y = plant.output()
+    est.reset(y)
+    est.update(y, 1.7763568394002505e-15)
+    for _ in range(5):
+        plant.step(np.array([24.0, 0.05]), 0.01)
+        est.update(plant.output(), 0.01)
+    np.testing.assert_allclose(est.estimate, w.vector, atol=1e-3)
+
+
 def test_wind_timing_keeps_the_airspeed_feasible_and_is_identity_without_wind():
     traj = sine_reference(v=23.0, amp=40.0)
     lim = Limits()

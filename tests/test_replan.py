@@ -77,6 +77,9 @@ def test_moving_target_is_reached():
     recs = res.meta["replan"]["records"]
     assert sum(r["ok"] for r in recs) >= 3
     assert met.completed and met.rate_violation_max == 0.0
+    # every switch continues the flight smoothly: the vehicle stays on the references
+    # (a garbage wind estimate at a switch once put it 70 m ahead of its reference)
+    assert met.path_error_max_m < 0.5 and met.tracking_error_rms_m < 0.5
     final_target = sc.moving_target.at(res.t[-1])
     # the target keeps moving during the last leg; it was aimed at less than one
     # replanning period before the end

@@ -922,6 +922,9 @@ class WindEstimator:
         Filter time constant [s], > 0.
     """
 
+    #: Shortest time between two measurements that is differenced [s].
+    MIN_DT = 1e-6
+
     def __init__(self, time_constant: float = 2.0) -> None:
         if not np.isfinite(time_constant) or time_constant <= 0:
             raise ScenarioError(f"time_constant: expected a finite number > 0 s, got {time_constant!r}")
@@ -939,8 +942,13 @@ class WindEstimator:
         self._started = initial is not None
 
     def update(self, y: np.ndarray, dt: float) -> np.ndarray:
-        """Fold in measurement ``y`` taken ``dt`` after the previous one; returns the estimate."""
-        if self._y is None or dt <= 0:
+        """Fold in measurement ``y`` taken ``dt`` after the previous one; returns the estimate.
+
+        A ``dt`` below :data:`MIN_DT` (a repeated call at the same time, up to rounding)
+        is not a measurement period: ``y`` replaces the previous measurement and the
+        estimate is unchanged.
+        """
+        if self._y is None or dt < self.MIN_DT:
             self._y = np.array(y, float)
             self._yl = None
             return self.estimate

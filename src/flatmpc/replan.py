@@ -190,7 +190,9 @@ class ReplanningController(Controller):
         self.inner = self.factory(self.scenario, new)
         lead = max(0.0, tau_pred - tau_s)       # < one step: where on the new reference we are
         self._offset = t - lead
-        self.inner.reset(lead, y, self._u_last)
+        # reset at exactly the local time the next call to step passes (t − offset, not
+        # lead: the two differ by rounding, and a 1e-15 s step is not a measurement period)
+        self.inner.reset(t - self._offset, y, self._u_last)
         self.references.append((t, new))
         r = self.records[k]
         self.records[k] = ReplanRecord(r.t, r.kind, r.ok, r.reason, r.plan_s, r.tau_switch, t)
