@@ -119,6 +119,20 @@ def test_path_distance_on_a_circle_is_the_radial_distance():
     assert path_distance(traj, end + [0.0, 0.0])[0] == pytest.approx(0.0, abs=PATH_TOL)
 
 
+def test_path_error_counts_only_the_lateral_offset_past_the_end():
+    """The last step is recorded once the virtual time reaches tf, up to a step past the
+    end point: its overshoot along the path is not a path error; its lateral offset is."""
+    traj = line_reference()                     # ends at (200, 0), heading north
+    res = flight(traj, 0.0)
+    res.y[-1, :2] = [200.4, 0.02]               # 0.4 m past the end, 2 cm to the east
+    m = compute_metrics(res, traj, Limits())
+    assert m.path_error_max_m == pytest.approx(0.02, abs=PATH_TOL)
+    p = np.array([[200.4, 0.02], [-3.0, 0.0]])
+    np.testing.assert_allclose(path_distance(traj, p), [np.hypot(0.4, 0.02), 3.0], atol=PATH_TOL)
+    # only the end is extended: a point before the start keeps its distance to z(t0)
+    np.testing.assert_allclose(path_distance(traj, p, extend_end=True), [0.02, 3.0], atol=PATH_TOL)
+
+
 def test_path_distance_where_the_path_crosses_itself():
     """A point on one pass, next to a crossing, is not charged the distance to the other pass."""
     t = np.linspace(0, 2 * np.pi, 120)

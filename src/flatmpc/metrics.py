@@ -15,7 +15,10 @@ All distances are horizontal (north, east) in metres; positions are the measurem
     The largest of them.
 ``path_error_rms_m``, ``path_error_max_m``
     Root mean square and maximum over the recorded positions of the distance to the
-    nearest point of the reference path ``{z(τ) : τ ∈ [t0, tf]}`` (:func:`path_distance`).
+    nearest point of the reference path ``{z(τ) : τ ∈ [t0, tf]}`` continued past its end
+    by the ray along the final tangent (:func:`path_distance` with ``extend_end``): the
+    last step is recorded when the virtual time reaches ``tf``, up to one step past
+    the end point, and counts only its lateral offset, not that overshoot.
 ``tracking_error_rms_m``
     Root mean square of ``|p_k − z(τ_k)|``, the distance to the reference position at
     the step's virtual time (``τ = t`` in tracking mode; the recorded ``x_ref``).
@@ -119,8 +122,12 @@ def polyline_distance(points: np.ndarray, polyline: np.ndarray) -> np.ndarray:
     return out
 
 
-def path_distance(trajectory: Trajectory, points: np.ndarray) -> np.ndarray:
+def path_distance(trajectory: Trajectory, points: np.ndarray,
+                  extend_end: bool = False) -> np.ndarray:
     """Horizontal distance of ``points (m, 2)`` to the reference path ``z([t0, tf])``.
+
+    With ``extend_end`` the path is continued past ``z(tf)`` by the ray along ``ż(tf)``
+    (a point beyond the end then measures its lateral offset from that ray).
 
     The path is sampled every 0.5 m of arc length; the 8 nearest samples are found with
     a ``cKDTree`` (several, because where the path crosses itself the nearest sample can
@@ -134,8 +141,21 @@ def path_distance(trajectory: Trajectory, points: np.ndarray) -> np.ndarray:
     if not finite.all():
         out = np.full(P.shape[0], np.nan)
         if finite.any():
-            out[finite] = path_distance(trajectory, P[finite])
+            out[finite] = path_distance(trajectory, P[finite], extend_end)
         return out
+    if extend_end:
+        d = path_distance(trajectory, P)
+        end = np.array([trajectory.tf])
+        z_end = trajectory.flat(end)[0]
+        v_end = trajectory.flat(end, 1)[0]
+        sp = float(np.hypot(*v_end))
+        if sp > 0.0:
+            e = v_end / sp
+            r = P - z_end
+            past = r @ e > 0.0
+            lateral = np.abs(r[:, 0] * e[1] - r[:, 1] * e[0])
+            d = np.where(past, np.minimum(d, lateral), d)
+        return d
     n = max(2, int(np.ceil(trajectory.length / _PATH_SPACING_M)) + 1)
     ts = trajectory.time_at_arc(np.linspace(0.0, trajectory.length, n))
     zs = trajectory.flat(ts)
@@ -223,11 +243,11 @@ def compute_metrics(result: SimResult, trajectory: Trajectory, limits: Limits,
         for r, tr in enumerate(refs):
             sel = idx == r
             if sel.any():
-                dpath[sel] = path_distance(tr, p[sel])
+                dpath[sel] = path_distance(tr, p[sel], extend_end=True)
     else:
         wps = np.asarray(trajectory.waypoints, float)[1:, :2]
         last = np.asarray(trajectory.waypoints, float)[-1, :2]
-        dpath = path_distance(trajectory, p)
+        dpath = path_distance(trajectory, p, extend_end=True)
     miss = polyline_distance(wps, p) if wps.size else np.zeros(0)
     completed = bool(result.end == "end of reference"
                      and np.hypot(*(p[-1] - last)) <= COMPLETION_RADIUS_M)
