@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.integrate import solve_ivp
 from scipy.interpolate import make_interp_spline
 from scipy.linalg import solve_discrete_are
 
@@ -89,6 +90,39 @@ def test_euler_is_eq_8_7_and_rk4_is_more_accurate():
     err_e = np.abs(discretize(sys_, x, u, T, "euler") - exact).max()
     err_r = np.abs(discretize(sys_, x, u, T, "rk4") - exact).max()
     assert err_r < 1e-3 * err_e
+
+
+@pytest.mark.parametrize("system", [UAV3DOF(), FDOnlyUAV()], ids=["closed-form", "generic"])
+def test_ramped_input_step_is_fourth_order_against_a_fine_integration(system):
+    """``discretize(..., u_end=...)``: the input interpolated linearly over the step. The
+    closed form and the generic RK4 agree, and halving the step cuts the error ~32×
+    (local error O(dt⁵)) against an accurate integration of the same ramp."""
+    sys_ = UAV3DOF()
+    x = np.array([10.0, -5.0, 0.4])
+    u0 = np.array([22.0, -0.2])
+    slope = np.array([2.0, 0.55])           # input change per second
+    d = np.array([1.0, -3.0])
+
+    def fine(T: float) -> np.ndarray:
+        sol = solve_ivp(lambda t, X: sys_.dynamics(X, u0 + slope * t, d), (0.0, T), x,
+                        rtol=1e-12, atol=1e-12)
+        return sol.y[:, -1]
+
+    errs = []
+    for T in (1.0, 0.5):
+        u_end = u0 + slope * T
+        got = discretize(system, x, u0, T, "rk4", d, u_end=u_end)
+        np.testing.assert_allclose(got, discretize(UAV3DOF(), x, u0, T, "rk4", d, u_end=u_end),
+                                   rtol=EXACT, atol=EXACT)
+        errs.append(np.abs(got - fine(T)).max())
+    held = np.abs(discretize(system, x, u0, 1.0, "rk4", d) - fine(1.0)).max()
+    assert errs[0] < 1e-2 * held            # the hold's error is what "linear" removes
+    assert errs[1] < errs[0] / 16.0
+    # a held input is the special case u_end = u
+    np.testing.assert_allclose(discretize(system, x, u0, 0.5, "rk4", d, u_end=u0),
+                               discretize(system, x, u0, 0.5, "rk4", d), rtol=EXACT, atol=EXACT)
+    with pytest.raises(ScenarioError, match="u_end"):
+        discretize(system, x, u0, 0.5, "rk4", d, u_end=np.zeros(3))
 
 
 def test_wind_jacobian_is_dt_times_identity_on_position():

@@ -46,8 +46,12 @@ def random_problem(rng, N=6, nx=3, nu=2):
     return A, B, d, xr, ur, x0, Q, R, P
 
 
-def dense_lq(A, B, d, xr, ur, x0, Q, R, P, S=None, S1=None, u_prev=None):
-    """Equality-constrained QP solved through its KKT system (independent of the MPC)."""
+def dense_lq(A, B, d, xr, ur, x0, Q, R, P, S=None, S1=None, u_prev=None, deviation=False,
+             steps_first=1.0):
+    """Equality-constrained QP solved through its KKT system (independent of the MPC).
+
+    ``deviation``: the rate terms penalise the moves' departure from the reference's
+    (the first move's from ``(ur[1] − ur[0]) / steps_first``)."""
     N, nx, nu = B.shape
     nz = N * nx + N * nu
     H = np.zeros((nz, nz))
@@ -59,7 +63,7 @@ def dense_lq(A, B, d, xr, ur, x0, Q, R, P, S=None, S1=None, u_prev=None):
         H[o:o + nu, o:o + nu] = 2 * np.diag(R)
     zr = np.concatenate([xr[1:].ravel(), ur.ravel()])
     g = -H @ zr
-    if S is not None:       # Σ ‖u_k − u_{k−1}‖²_S + ‖u_0 − u_prev‖²_S1 as D u − e
+    if S is not None:       # Σ ‖u_k − u_{k−1} − m_k‖²_S + ‖u_0 − u_prev − m_0‖²_S1 as D u − e
         D = np.zeros((N * nu, nz))
         e = np.zeros(N * nu)
         w = np.zeros(N * nu)
@@ -68,10 +72,11 @@ def dense_lq(A, B, d, xr, ur, x0, Q, R, P, S=None, S1=None, u_prev=None):
                 r = k * nu + i
                 D[r, N * nx + k * nu + i] = 1.0
                 if k == 0:
-                    e[r] = u_prev[i]
+                    e[r] = u_prev[i] + (deviation * (ur[1, i] - ur[0, i]) / steps_first)
                     w[r] = S1[i]
                 else:
                     D[r, N * nx + (k - 1) * nu + i] = -1.0
+                    e[r] = deviation * (ur[k, i] - ur[k - 1, i])
                     w[r] = S[i]
         H = H + 2 * D.T @ (w[:, None] * D)
         g = g - 2 * D.T @ (w * e)
@@ -103,18 +108,37 @@ def test_without_active_constraints_equals_the_finite_horizon_lq_solution():
         np.testing.assert_allclose(sol.x[0], x0, atol=0)
 
 
-def test_input_rate_penalty_equals_the_dense_solution():
+@pytest.mark.parametrize("form", ["absolute", "deviation"])
+def test_input_rate_penalty_equals_the_dense_solution(form):
     rng = np.random.default_rng(11)
-    for _ in range(3):
+    for steps_first in (1.0, 50.0):
         A, B, d, xr, ur, x0, Q, R, P = random_problem(rng)
         S, S1 = rng.uniform(0.5, 5, 2), rng.uniform(0.5, 5, 2)
         u_prev = rng.normal(size=2)
         mpc = LinearMPC(3, 2, 6, Q, R, [-1e3] * 2, [1e3] * 2, P=P, du_weight=S, du_weight_first=S1,
-                        osqp_settings=TIGHT)
+                        rate_penalty=form, steps_per_stage=steps_first, osqp_settings=TIGHT)
         sol = mpc.solve(x0, u_prev, A, B, d, xr, ur)
-        X, U = dense_lq(A, B, d, xr, ur, x0, Q, R, P, S, S1, u_prev)
+        X, U = dense_lq(A, B, d, xr, ur, x0, Q, R, P, S, S1, u_prev,
+                        deviation=form == "deviation", steps_first=steps_first)
         np.testing.assert_allclose(sol.u, U, atol=LQ_TOL)
         np.testing.assert_allclose(sol.x[1:], X, atol=LQ_TOL)
+
+
+def test_deviation_rate_penalty_leaves_an_exact_reference_alone():
+    """Model exact along the reference, x0 on it: with the deviation form the optimum is
+    the reference input itself, however hard the rate weights; the absolute form lags."""
+    rng = np.random.default_rng(5)
+    A, B, d, xr, ur, x0, Q, R, P = random_problem(rng)
+    for k in range(6):                      # make the reference consistent with the model
+        xr[k + 1] = A[k] @ xr[k] + B[k] @ ur[k] + d[k]
+    u_prev = ur[0] - (ur[1] - ur[0])        # the reference's own previous move
+    out = {}
+    for form in ("deviation", "absolute"):
+        mpc = LinearMPC(3, 2, 6, Q, R, [-1e3] * 2, [1e3] * 2, P=P, du_weight=[50.0, 50.0],
+                        du_weight_first=[50.0, 50.0], rate_penalty=form, osqp_settings=TIGHT)
+        out[form] = mpc.solve(xr[0], u_prev, A, B, d, xr, ur).u
+    np.testing.assert_allclose(out["deviation"], ur, atol=1e-6)
+    assert np.abs(out["absolute"] - ur).max() > 1e-2
 
 
 def test_terminal_weight_update_and_default():

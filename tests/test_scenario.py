@@ -75,6 +75,10 @@ def test_a_good_file_loads(tmp_path):
      r"mission.waypoints\[0\]: expected a list of 2 or 3"),
     (("start = [0.0, 0.0, 150.0]\n", ""), r"mission.start: missing key"),
     (("[controller]", "[controller]\nwind_model = 1"), r"controller.wind_model: expected true or false"),
+    (("[controller]", '[controller]\nreference_input = "foh"'),
+     r"controller.reference_input: expected 'linear' or 'hold', got 'foh'"),
+    (("[controller]", '[controller]\nrate_penalty = "relative"'),
+     r"controller.rate_penalty: expected 'deviation' or 'absolute', got 'relative'"),
 ])
 def test_malformed_files_name_file_key_and_expectation(tmp_path, change, match):
     p = write(tmp_path, GOOD.replace(*change), "bad.toml")

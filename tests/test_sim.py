@@ -84,6 +84,22 @@ def test_wind_model_and_estimate_keep_the_path_under_a_crosswind(short_ref):
     assert m_known.path_error_rms_m == pytest.approx(m.path_error_rms_m, rel=0.1, abs=0.2)
 
 
+def test_default_expansion_and_rate_penalty_leave_no_bias(short_ref):
+    """Two default choices each remove a bias of the plan against a varying reference
+    input (the plant's command follows it every Te): ``reference_input = "linear"``
+    (the 0.5 s hold's discretisation error is not corrected for) and ``rate_penalty =
+    "deviation"`` (following the reference's own input moves costs nothing). Measured
+    without wind: 0.0035 m rms, 0.072 m with the hold, 0.021 m with absolute moves."""
+    _, m, _ = fly(short_ref)
+    _, m_hold, _ = fly(short_ref, dataclasses.replace(ControllerSettings(), reference_input="hold"))
+    _, m_abs, _ = fly(short_ref, dataclasses.replace(ControllerSettings(), rate_penalty="absolute"))
+    assert m.path_error_rms_m < 0.01
+    assert m.path_error_rms_m < m_hold.path_error_rms_m / 5.0
+    assert m.path_error_rms_m < m_abs.path_error_rms_m / 3.0
+    for mm in (m, m_hold, m_abs):
+        assert mm.completed and mm.rate_violation_max == 0.0 and mm.input_violation_max == 0.0
+
+
 def test_time_varying_model_and_rk4(short_ref):
     s = dataclasses.replace(ControllerSettings(), model="time-varying", discretization="rk4")
     _, m, _ = fly(short_ref, s)
@@ -151,8 +167,8 @@ def test_paper_trajectory_without_wind_is_followed_to_its_end(paper_scenario, pa
 
     res, m = run_case(paper_scenario, paper_trajectory)
     assert m.completed
-    assert m.path_error_max_m < 1.5 and m.tracking_error_rms_m < 1.0
-    assert m.max_waypoint_miss_m < 1.5
+    assert m.path_error_max_m < 0.1 and m.tracking_error_rms_m < 0.05
+    assert m.max_waypoint_miss_m < 0.05
     assert m.input_violation_max == 0.0 and m.rate_violation_max == 0.0
     assert m.solver_failures == 0
 
@@ -165,7 +181,7 @@ def test_paper_trajectory_under_5_m_s_from_the_east(paper_scenario, paper_trajec
         paper_scenario.simulation, wind=Wind.from_meteo(5.0, np.pi / 2)))
     res, m = run_case(sc, paper_trajectory)
     assert m.completed
-    assert m.path_error_rms_m < 6.0
+    assert m.path_error_rms_m < 0.05 and m.max_waypoint_miss_m < 0.1
     assert m.input_violation_max == 0.0 and m.rate_violation_max == 0.0
     assert res.tau[-1] >= paper_trajectory.tf - 1e-9
 
@@ -184,6 +200,27 @@ def short_scenario(tmp_path_factory):
     p = tmp_path_factory.mktemp("sc") / "short.toml"
     p.write_text(SHORT_TOML)
     return p
+
+
+def test_default_start_is_on_the_flown_reference_under_a_strong_headwind(short_scenario):
+    """Under 8 m/s from the north the short reference (flown north at ~25 m/s) is re-timed
+    (σ < 1): the default start takes the airspeed and crab of that re-timed reference,
+    so the flight starts without a transient."""
+    from flatmpc.planner import plan
+    from flatmpc.runner import run_case
+    from flatmpc.scenario import load_scenario
+
+    sc = load_scenario(short_scenario)
+    sc = sc.with_(simulation=dataclasses.replace(sc.simulation, wind=Wind.from_meteo(8.0, 0.0)))
+    traj = plan(sc.mission, sc.limits, sc.planner).trajectory
+    res, m = run_case(sc, traj, "tracking")
+    assert res.tau[100] - res.tau[0] < 0.95 * (res.t[100] - res.t[0])     # re-timed
+    x_used, u_used = res.extras["x_ref_used"], res.extras["u_ref_used"]
+    # (step 0 has no wind estimate yet; the first differenced measurement gives it)
+    assert res.y[10, 2] == pytest.approx(x_used[10, 2], abs=1e-3)
+    assert res.y[10, 4] == pytest.approx(u_used[10, 0], abs=0.02)
+    assert path_distance(traj, res.y[:300, :2]).max() < 0.05
+    assert m.completed and m.path_error_max_m < 0.1
 
 
 def test_simulate_command_writes_result_csv_metrics_and_figures(short_scenario, tmp_path, capsys):

@@ -79,9 +79,14 @@ def _plain_uav(system: FlatSystem) -> bool:
 
 
 def _uav_step(system: UAV3DOF, x: np.ndarray, u: np.ndarray, dt: float, method: str,
-              d: np.ndarray | None) -> np.ndarray:
-    """``f^d`` of (8.35) in closed form: with the input held, ``Ψ`` grows linearly, so RK4's
-    four stages reduce to Simpson's rule on the heading (identical to the generic RK4)."""
+              d: np.ndarray | None, u_end: np.ndarray | None = None) -> np.ndarray:
+    """``f^d`` of (8.35) in closed form.
+
+    With the input held (``u_end`` None), ``Ψ`` grows linearly, so RK4's four stages reduce
+    to Simpson's rule on the heading (identical to the generic RK4). With ``u_end`` the
+    input is interpolated linearly from ``u`` to ``u_end`` over the step (RK4's stages at
+    ``u``, the midpoint and ``u_end``; Euler ignores ``u_end``).
+    """
     va = u[..., 0]
     psi = x[..., 2]
     r = system.g * np.tan(u[..., 1]) / va
@@ -89,13 +94,29 @@ def _uav_step(system: UAV3DOF, x: np.ndarray, u: np.ndarray, dt: float, method: 
     if method == "euler":
         out[..., 0] = x[..., 0] + dt * va * np.cos(psi)
         out[..., 1] = x[..., 1] + dt * va * np.sin(psi)
-    else:
+        out[..., 2] = psi + dt * r
+    elif u_end is None:
         pm = psi + 0.5 * dt * r
         pe = psi + dt * r
         k = dt / 6.0 * va
         out[..., 0] = x[..., 0] + k * (np.cos(psi) + 4.0 * np.cos(pm) + np.cos(pe))
         out[..., 1] = x[..., 1] + k * (np.sin(psi) + 4.0 * np.sin(pm) + np.sin(pe))
-    out[..., 2] = psi + dt * r
+        out[..., 2] = psi + dt * r
+    else:
+        # generic RK4 with u(t) linear: ψ̇ depends on u only, so k2 = k3 for the heading
+        vm = 0.5 * (va + u_end[..., 0])
+        rm = system.g * np.tan(0.5 * (u[..., 1] + u_end[..., 1])) / vm
+        v1 = u_end[..., 0]
+        r1 = system.g * np.tan(u_end[..., 1]) / v1
+        p2 = psi + 0.5 * dt * r
+        p3 = psi + 0.5 * dt * rm
+        p4 = psi + dt * rm
+        k = dt / 6.0
+        out[..., 0] = x[..., 0] + k * (va * np.cos(psi) + 2.0 * vm * (np.cos(p2) + np.cos(p3))
+                                       + v1 * np.cos(p4))
+        out[..., 1] = x[..., 1] + k * (va * np.sin(psi) + 2.0 * vm * (np.sin(p2) + np.sin(p3))
+                                       + v1 * np.sin(p4))
+        out[..., 2] = psi + k * (r + 4.0 * rm + r1)
     if d is not None:
         out[..., 0] += dt * d[0]
         out[..., 1] += dt * d[1]
@@ -115,7 +136,8 @@ def _check_dt(dt: float) -> float:
 
 # --------------------------------------------------------------------------- discretization
 def discretize(system: FlatSystem, x: np.ndarray, u: np.ndarray, dt: float,
-               method: str = "euler", d: np.ndarray | None = None) -> np.ndarray:
+               method: str = "euler", d: np.ndarray | None = None,
+               u_end: np.ndarray | None = None) -> np.ndarray:
     """One step of the discretized model ``f^d(x, u, d)``, vectorised over leading axes.
 
     Parameters
@@ -125,13 +147,17 @@ def discretize(system: FlatSystem, x: np.ndarray, u: np.ndarray, dt: float,
     x : ndarray (..., n_x)
         States.
     u : ndarray (..., n_u)
-        Inputs, held constant over the step.
+        Inputs, held constant over the step (or its start value, see ``u_end``).
     dt : float
         Step [s], > 0.
     method : {"euler", "rk4"}
         Explicit Euler (8.7) or classical fourth-order Runge–Kutta.
     d : ndarray (2,), optional
         Constant wind.
+    u_end : ndarray (..., n_u), optional
+        Input at the end of the step: the input is then interpolated linearly from ``u``
+        to ``u_end`` (RK4 evaluates it at the start, the midpoint and the end; Euler
+        uses ``u``).
 
     Returns
     -------
@@ -142,15 +168,20 @@ def discretize(system: FlatSystem, x: np.ndarray, u: np.ndarray, dt: float,
     dt = _check_dt(dt)
     x = np.asarray(x, float)
     u = np.asarray(u, float)
+    if u_end is not None:
+        u_end = np.asarray(u_end, float)
+        if u_end.shape != u.shape:
+            raise ScenarioError(f"u_end: expected the shape of u {u.shape}, got {u_end.shape}")
     if _plain_uav(system):
-        return _uav_step(system, x, u, dt, method, d)  # type: ignore[arg-type]
+        return _uav_step(system, x, u, dt, method, d, u_end)  # type: ignore[arg-type]
     f = system.dynamics
     if method == "euler":
         return x + dt * f(x, u, d)
+    um = u if u_end is None else 0.5 * (u + u_end)
     k1 = f(x, u, d)
-    k2 = f(x + 0.5 * dt * k1, u, d)
-    k3 = f(x + 0.5 * dt * k2, u, d)
-    k4 = f(x + dt * k3, u, d)
+    k2 = f(x + 0.5 * dt * k1, um, d)
+    k3 = f(x + 0.5 * dt * k2, um, d)
+    k4 = f(x + dt * k3, u if u_end is None else u_end, d)
     return x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 

@@ -97,6 +97,7 @@ __all__ = [
     "TrackingMPC",
     "WindEstimator",
     "WindTiming",
+    "controller_sampler",
     "retime_flags",
 ]
 
@@ -214,6 +215,14 @@ class LinearMPC:
         Weights ``S`` of ``Σ_{k≥1} ‖u_k − u_{k−1}‖²_{S_k}`` (default 0), uniform or per stage.
     du_weight_first : array_like (n_u,), optional
         Weights ``S₁`` of ``‖u_0 − u_prev‖²_{S₁}`` (default 0).
+    rate_penalty : {"deviation", "absolute"}
+        What the rate weights penalise. ``"absolute"``: the input's own moves, as
+        written above (which also penalises following a varying ``u_ref``, so the plan
+        lags it). ``"deviation"`` (default): the moves' departure from the reference's,
+        ``(u_k − u_{k−1}) − (u_k^ref − u_{k−1}^ref)`` between stages and
+        ``(u_0 − u_prev) − (u_1^ref − u_0^ref) / steps_per_stage[0]`` for the first move
+        (the reference's mean rate over stage 0, times ``Te``), so that following the
+        reference costs nothing.
     x_min, x_max : array_like (n_x,), optional
         Soft state box (``±inf`` where none); default none.
     slack_weight : float, optional
@@ -244,7 +253,8 @@ class LinearMPC:
                  du_weight: Any = None, du_weight_first: Any = None,
                  x_min: Any = None, x_max: Any = None, slack_weight: float | None = None,
                  slack_quad: float = 1.0, angle_states: tuple[int, ...] = (),
-                 steps_per_stage: Any = 1.0, osqp_settings: dict[str, Any] | None = None) -> None:
+                 steps_per_stage: Any = 1.0, rate_penalty: str = "deviation",
+                 osqp_settings: dict[str, Any] | None = None) -> None:
         for name, v, lo in (("n_x", n_x, 1), ("n_u", n_u, 1), ("horizon", horizon, 1)):
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
                 raise ScenarioError(f"{name}: expected an integer >= {lo}, got {v!r}")
@@ -276,6 +286,9 @@ class LinearMPC:
         for name, v in (("slack_weight", slack_weight), ("slack_quad", slack_quad)):
             if not np.isfinite(v) or v <= 0:
                 raise ScenarioError(f"{name}: expected a finite number > 0, got {v!r}")
+        if rate_penalty not in ("deviation", "absolute"):
+            raise ScenarioError(f"rate_penalty: expected 'deviation' or 'absolute', got {rate_penalty!r}")
+        self.rate_penalty = rate_penalty
         self.angle_states = tuple(int(i) for i in angle_states)
         if any(i < 0 or i >= nx for i in self.angle_states):
             raise ScenarioError(f"angle_states: expected indices in [0, {nx}), got {angle_states!r}")
@@ -595,12 +608,19 @@ class LinearMPC:
             self._l[self._r_lo] = (self._xmin_c - xr).ravel()
         if self._has_rate_cost:
             qu = self._q_u
-            np.multiply(self._s1, u_ref[0] - up, out=qu[0])
-            if N > 1:
+            if self.rate_penalty == "absolute":
+                np.multiply(self._s1, u_ref[0] - up, out=qu[0])
+                if N > 1:
+                    qu[1:] = 0.0
+                    g = self._s * dur
+                    qu[1:] += g
+                    qu[:-1] -= g
+            else:       # only the first move has a linear term: its offset from the reference's
+                first = u_ref[0] - up
+                if N > 1:
+                    first -= dur[0] / self.steps_per_stage[0]
+                np.multiply(self._s1, first, out=qu[0])
                 qu[1:] = 0.0
-                g = self._s * dur
-                qu[1:] += g
-                qu[:-1] -= g
             upd["q"] = self._q
         self._osqp_update(upd.get("q"), upd.get("Px"), upd.get("Ax"))
         st, sol, iters, stxt = self._osqp_solve()
@@ -810,6 +830,14 @@ def retime_flags(flags: np.ndarray, rate: np.ndarray, rate_slope: np.ndarray | N
         sl = 0.0 if rate_slope is None else np.asarray(rate_slope, float)[:, None]
         out[2] = flags[2] * sg * sg + flags[1] * sg * sl
     return out
+
+
+def controller_sampler(trajectory: Trajectory, settings: ControllerSettings) -> ReferenceSampler:
+    """The :class:`ReferenceSampler` the MPC controllers use: grid ``min(Te, dt_pred, 0.05)``,
+    tabulated 60 s past the end plus one horizon."""
+    h = np.asarray(settings.stage_dts, float)
+    return ReferenceSampler(trajectory, min(float(settings.Te), float(h.min()), 0.05),
+                            extra=float(h.sum()) + 60.0)
 
 
 class WindTiming:
@@ -1049,8 +1077,7 @@ class TrackingMPC(Controller):
         self._groups = [(self.tables[dt], np.flatnonzero(h == dt)) for dt in steps]
         self._h_col = h.copy()
         self._uav = _plain_uav(sys_)
-        self.sampler = ReferenceSampler(trajectory, min(self.Te, float(h.min()), 0.05),
-                                        extra=float(h.sum()) + 60.0)
+        self.sampler = controller_sampler(trajectory, s)
         rate = np.asarray(limits.du_max, float)
         rw = np.asarray(s.rate_weight, float)
         hp = h[:-1, None]                                    # time between u_{k−1} and u_k
@@ -1059,7 +1086,7 @@ class TrackingMPC(Controller):
                              du_first=rate * self.Te, du_stage=rate * hp,
                              du_weight=rw / hp, du_weight_first=rw / self.Te,
                              angle_states=sys_.angle_states, steps_per_stage=h / self.Te,
-                             osqp_settings=osqp_settings)
+                             rate_penalty=s.rate_penalty, osqp_settings=osqp_settings)
         self._A = np.empty((N, 3, 3))
         self._B = np.empty((N, 3, 2))
         self._E = np.empty((N, 3, WIND_DIM))
@@ -1102,17 +1129,21 @@ class TrackingMPC(Controller):
         self.last_solution = None
         self.info = StepInfo(tau=float(t0), horizon=self.N)
 
-    def _one_step(self, x: np.ndarray, u: np.ndarray, w: np.ndarray) -> np.ndarray:
-        """``f^d`` of every stage with its own step, ``(N, 3)``."""
+    def _one_step(self, x: np.ndarray, u: np.ndarray, w: np.ndarray,
+                  u_end: np.ndarray | None = None) -> np.ndarray:
+        """``f^d`` of every stage with its own step, ``(N, 3)`` (input ramped to ``u_end``
+        when given)."""
         sys_ = self.trajectory.system
         d = w if (w[0] != 0.0 or w[1] != 0.0) else None
+        method = self.settings.discretization
         if self._uav:
-            return _uav_step(sys_, x, u, self._h_col, self.settings.discretization, d)  # type: ignore[arg-type]
+            return _uav_step(sys_, x, u, self._h_col, method, d, u_end)  # type: ignore[arg-type]
         if len(self._groups) == 1:
-            return discretize(sys_, x, u, self.dt, self.settings.discretization, d)
+            return discretize(sys_, x, u, self.dt, method, d, u_end)
         out = np.empty_like(x)
         for tab, ks in self._groups:
-            out[ks] = discretize(sys_, x[ks], u[ks], tab.dt, self.settings.discretization, d)
+            out[ks] = discretize(sys_, x[ks], u[ks], tab.dt, method, d,
+                                 None if u_end is None else u_end[ks])
         return out
 
     def _wind(self, t: float, y: np.ndarray, dt: float) -> np.ndarray:
@@ -1189,7 +1220,8 @@ class TrackingMPC(Controller):
         P = self._P if (changed and s.terminal == "riccati") else None
         if s.affine == "reference":
             # expansion about the reference: c_k = f^d(x_k^ref, u_k^ref, w) − x_{k+1}^ref
-            fd = self._one_step(x_ref[:N], u_ref[:N], w_mod)
+            fd = self._one_step(x_ref[:N], u_ref[:N], w_mod,
+                                u_ref[1:N + 1] if s.reference_input == "linear" else None)
             fd -= x_ref[1:]
             sol = self.mpc.solve(x, self._u_prev, self._A, self._B, None, x_ref, u_ref[:N], P=P,
                                  model_changed=changed, c=fd)

@@ -341,7 +341,8 @@ class PathMPC(TrackingMPC):
                          du_first=du_first, du_stage=du_stage if n > 1 else None,
                          du_weight=du_w if n > 1 else None, du_weight_first=du_w1,
                          angle_states=self.trajectory.system.angle_states,
-                         steps_per_stage=h / self.Te, osqp_settings=self._osqp_settings)
+                         steps_per_stage=h / self.Te, rate_penalty=s.rate_penalty,
+                         osqp_settings=self._osqp_settings)
 
     def _new_stages(self, n: int) -> _Stages:
         h = self._stage_dts(n)
@@ -485,17 +486,24 @@ class PathMPC(TrackingMPC):
         st.P = last.terminal_costs(self.Q, self.R)[cells[-1]]
         return True, st.P
 
-    def _f_d(self, st: _Stages, x: np.ndarray, u: np.ndarray, w: np.ndarray) -> np.ndarray:
-        """``f^d`` of every stage with its own step, ``x (..., n, 3)`` → ``(..., n, 3)``."""
+    def _f_d(self, st: _Stages, x: np.ndarray, u: np.ndarray, w: np.ndarray,
+             u_end: np.ndarray | None = None) -> np.ndarray:
+        """``f^d`` of every stage with its own step, ``x (..., n, 3)`` → ``(..., n, 3)``
+        (input ramped to ``u_end`` when given)."""
         sys_ = self.trajectory.system
         d = w if (w[0] != 0.0 or w[1] != 0.0) else None
+        method = self.settings.discretization
         if self._uav:                           # the tracking controller's closed form
-            return _uav_step(sys_, x, u, st.h, self.settings.discretization, d)  # type: ignore[arg-type]
+            return _uav_step(sys_, x, u, st.h, method, d, u_end)  # type: ignore[arg-type]
         out = np.empty(x.shape)
         for dt, ks in st.groups:
-            out[..., ks, :] = discretize(sys_, x[..., ks, :], u[..., ks, :], dt,
-                                         self.settings.discretization, d)
+            out[..., ks, :] = discretize(sys_, x[..., ks, :], u[..., ks, :], dt, method, d,
+                                         None if u_end is None else u_end[..., ks, :])
         return out
+
+    def _u_end(self, u_ref: np.ndarray, n: int) -> np.ndarray | None:
+        """The stage-end inputs of the expansion about the reference (``reference_input``)."""
+        return u_ref[..., 1:n + 1, :] if self.settings.reference_input == "linear" else None
 
     def _affine(self, st: _Stages, x_ref: np.ndarray, u_ref: np.ndarray,
                 w_mod: np.ndarray) -> np.ndarray:
@@ -505,7 +513,7 @@ class PathMPC(TrackingMPC):
         s = self.settings
         if s.affine == "reference":
             # expansion about the reference: c_k = f^d(x_k^ref, u_k^ref, w) − x_{k+1}^ref
-            c = self._f_d(st, x_ref[:n], u_ref[:n], w_mod)
+            c = self._f_d(st, x_ref[:n], u_ref[:n], w_mod, self._u_end(u_ref, n))
             c -= x_ref[1:n + 1]
             return c
         cells = st.cells
@@ -629,8 +637,13 @@ class SpeedMPC(PathMPC):
         du = r[m:m + 2 * n].reshape(n, 2)
         np.subtract(sol.u[:, :2], u_ref[:n], out=du)
         m2 = m + 2 * n
-        np.subtract(sol.u[1:, :2], sol.u[:-1, :2], out=r[m2:m2 + 2 * (n - 1)].reshape(n - 1, 2))
+        moves = r[m2:m2 + 2 * (n - 1)].reshape(n - 1, 2)
+        np.subtract(sol.u[1:, :2], sol.u[:-1, :2], out=moves)
         np.subtract(sol.u[0, :2], self._u_prev, out=r[-2:])
+        if self.settings.rate_penalty == "deviation" and n > 1:   # as LinearMPC's cost
+            ref_moves = u_ref[1:n] - u_ref[:n - 1]
+            r[-2:] -= ref_moves[0] * (self.Te / st.h[0])
+            moves -= ref_moves
         J = float(np.dot(r * r, w))
         if st.P is not None and self.settings.terminal == "riccati":
             eN = sol.x[n] - x_ref[n]
@@ -660,7 +673,7 @@ class SpeedMPC(PathMPC):
         u3 = u.reshape(a.size, n1, 2)
         if self.settings.affine != "reference":
             return x3, u3, None
-        c = self._f_d(st, x3[:, :-1], u3[:, :-1], w_mod)
+        c = self._f_d(st, x3[:, :-1], u3[:, :-1], w_mod, self._u_end(u3, st.n))
         c -= x3[:, 1:]
         return x3, u3, c
 

@@ -76,7 +76,8 @@ def run_case(scenario: Scenario, trajectory: Trajectory, mode: str = "tracking",
         A name in :data:`flatmpc.modes.MODES`.
     start : array_like (3,), optional
         Start ``(x, y, h)``; default on the reference, crabbed into the wind (heading and
-        airspeed of the wind-aware flat maps). An off-reference start points the vehicle
+        airspeed of the wind-aware flat maps, at the wind-feasible rate of the reference
+        when the controller re-times it). An off-reference start points the vehicle
         at the reference's start (or ``simulation.path_start_heading``).
 
     Raises
@@ -106,7 +107,17 @@ def run_case(scenario: Scenario, trajectory: Trajectory, mode: str = "tracking",
     heading = airspeed = None
     if start is None:
         t0 = np.array([trajectory.t0])
-        xw, uw = air_relative_reference(trajectory.system, trajectory.flags(t0, trajectory.system.q),
+        flags = trajectory.flags(t0, trajectory.system.q)
+        cs = scenario.controller
+        if cs.timing == "wind-feasible" and cs.wind_reference and trajectory.system.q <= 2:
+            # the controllers fly the path at the wind-feasible rate σ: start at its
+            # airspeed and crab angle, not at the (possibly infeasible) nominal ones
+            from .mpc import WindTiming, controller_sampler, retime_flags
+
+            timing = WindTiming(controller_sampler(trajectory, cs), scenario.limits)
+            timing.update(scenario.simulation.wind.vector)
+            flags = retime_flags(flags, *timing.rate(t0))
+        xw, uw = air_relative_reference(trajectory.system, flags,
                                         scenario.simulation.wind.vector, trajectory.state(t0))
         heading = float(xw[0, 2])
         lim = scenario.limits

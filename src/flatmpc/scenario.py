@@ -150,6 +150,11 @@ class ControllerSettings:
         Weights ``S`` (>= 0) of the input-rate penalty ``Σ S_i (Δu_i)² / Δt`` (the
         integral of ``S u̇²`` for piecewise-constant inputs; ``Δt = Te`` from the applied
         input to the first move, ``dt_pred`` between stages); 0 is the chapter's cost.
+    rate_penalty : str
+        ``"deviation"``: ``rate_weight`` penalises the moves' departure from the
+        reference input's own moves (following the reference costs nothing);
+        ``"absolute"``: the moves themselves (the plan then lags a varying reference
+        input). See :class:`flatmpc.mpc.LinearMPC`.
     prediction_dt : float, tuple of ``horizon`` floats, or None
         Step(s) of the prediction model [s]: one step for every stage, or one per stage
         (a non-uniform horizon, short steps first); ``None`` means ``Te`` (the chapter's
@@ -178,6 +183,14 @@ class ControllerSettings:
         Voronoi cell) or ``"reference"`` (expansion about the reference itself: the
         cell's ``A_j, B_j`` with ``d_k`` chosen so that the model reproduces
         ``f^d(x_k^ref, u_k^ref)``, removing the bias ``β_j(x_k^ref, u_k^ref)``).
+    reference_input : str
+        With ``affine = "reference"``: how the reference input runs over a prediction
+        stage in that expansion. ``"linear"``: interpolated linearly between the stage
+        times (the QP's deviation ``δu`` is held) — the applied command follows the
+        reference input every ``Te``, so the model's residual along a consistent
+        reference is ~0. ``"hold"``: ``u_k^ref`` held over the stage, so the residual
+        carries the hold's discretisation error (``O(dt² Φ̇)`` in a bank ramp), which
+        the QP then corrects though the plant never makes it.
     alpha_bounds : tuple of 2 floats
         Bounds of the speed-profile factor α (path-following modes with α).
     alpha_weight : float
@@ -194,6 +207,7 @@ class ControllerSettings:
     Q: tuple[float, ...] = (100.0, 100.0, 0.1)
     R: tuple[float, ...] = (1.0e6, 1.0e5)
     rate_weight: tuple[float, ...] = (1.0e6, 1.0e5)
+    rate_penalty: str = "deviation"
     prediction_dt: float | tuple[float, ...] | None = 0.5
     terminal: str = "riccati"
     wind_model: bool = True
@@ -203,6 +217,7 @@ class ControllerSettings:
     model: str = "single"
     discretization: str = "rk4"
     affine: str = "reference"
+    reference_input: str = "linear"
     alpha_bounds: tuple[float, float] = (0.5, 1.5)
     alpha_weight: float = 1.0
     adaptive_horizon: bool = False
@@ -245,6 +260,12 @@ class ControllerSettings:
             raise ScenarioError(f"controller.discretization: expected 'euler' or 'rk4', got {self.discretization!r}")
         if self.affine not in ("cell", "reference"):
             raise ScenarioError(f"controller.affine: expected 'cell' or 'reference', got {self.affine!r}")
+        if self.rate_penalty not in ("deviation", "absolute"):
+            raise ScenarioError(f"controller.rate_penalty: expected 'deviation' or 'absolute', "
+                                f"got {self.rate_penalty!r}")
+        if self.reference_input not in ("linear", "hold"):
+            raise ScenarioError(f"controller.reference_input: expected 'linear' or 'hold', "
+                                f"got {self.reference_input!r}")
         ab = _vec("controller.alpha_bounds", self.alpha_bounds, 2)
         if not 0 < ab[0] <= ab[1]:
             raise ScenarioError(f"controller.alpha_bounds: expected [lo, hi] with 0 < lo <= hi, got {list(ab)}")
