@@ -41,10 +41,10 @@ for _k in (BAD_INPUTS, FAULTS, CRASHES, LOST):
 CLEAN_PATH_TOL_M = 2.0
 #: Path error with every 5th QP failing (the shifted plan is flown open loop then) [m].
 FLAKY_PATH_TOL_M = 5.0
-#: Bound on the path error with noise and delay on top [m]. Measured 88 m rms, 161 m max:
-#: the tracking MPC's wind estimator turns 5 cm position noise at Te = 0.01 s into a
-#: wind estimate of ~10 m/s (noise alone: 54 m rms; the 3-step delay alone: 5.5 m rms).
-NOISY_PATH_TOL_M = 250.0
+#: Bound on the path error with noise and delay on top [m]. Measured 1.08 m max (161 m
+#: before the wind estimator averaged its first raw estimates instead of starting at one:
+#: 5 cm of position noise differenced over Te = 0.01 s is a wind of several m/s).
+NOISY_PATH_TOL_M = 3.0
 PAPER_TOML = Path(__file__).resolve().parents[1] / "src" / "flatmpc" / "scenarios" / "paper.toml"
 
 
@@ -200,10 +200,9 @@ def test_guard_keeps_nan_and_outliers_from_the_controller(case, tmp_path, noisy)
     assert m.input_violation_max == 0.0 and m.rate_violation_max == 0.0
     tol = NOISY_PATH_TOL_M if noisy else CLEAN_PATH_TOL_M
     assert m.path_error_max_m < tol, m
-    if not noisy:
-        assert m.completed
-        end = np.asarray(traj.waypoints, float)[-1, :2]
-        assert np.hypot(*(plant.plant.x[:2] - end)) < 10.0
+    assert m.completed
+    end = np.asarray(traj.waypoints, float)[-1, :2]
+    assert np.hypot(*(plant.plant.x[:2] - end)) < 10.0
 
 
 # ----------------------------------------------------------------- envelope exit

@@ -343,6 +343,30 @@ def test_wind_estimator_ignores_a_repeated_measurement_at_a_rounding_step():
     np.testing.assert_allclose(est.estimate, w.vector, atol=1e-3)
 
 
+def test_wind_estimator_averages_its_first_noisy_estimates():
+    """5 cm of position noise makes one raw estimate metres per second wrong; the start
+    averages the raw estimates, so after 1 s the estimate is far closer than the first."""
+    rng = np.random.default_rng(7)
+    w = Wind.from_meteo(5.0, np.pi / 2)
+    plant = UAV3DOFPlant(wind=w)
+    plant.reset(np.array([0.0, 0.0, 100.0]), 0.3, 22.0)
+    est = WindEstimator(2.0)
+
+    def noisy() -> np.ndarray:
+        y = plant.output()
+        y[:2] += rng.normal(0.0, 0.05, 2)
+        return y
+
+    est.reset(noisy())
+    errs = []
+    for _ in range(100):
+        plant.step(np.array([22.0, 0.1]), 0.01)
+        est.update(noisy(), 0.01)
+        errs.append(np.hypot(*(est.estimate - w.vector)))
+    assert errs[0] > 3.0                    # the first raw estimate alone is far off
+    assert errs[-1] < 1.0 and errs[-1] < errs[0] / 4.0
+
+
 def test_wind_timing_keeps_the_airspeed_feasible_and_is_identity_without_wind():
     traj = sine_reference(v=23.0, amp=40.0)
     lim = Limits()

@@ -941,8 +941,11 @@ class WindEstimator:
         ŵ_raw = (p_k − p_{k−1}) / Te − v̄_a (cos ψ̄, sin ψ̄),   ψ̄, v̄_a: means of the two
 
     (exact to ``O((ψ̇ Te)²)`` for the 3-DOF plant under a zero-order hold), filtered by a
-    first-order low pass of time constant ``time_constant``; the filter starts at the
-    first raw estimate.
+    first-order low pass of time constant ``time_constant``. Without an initial
+    estimate the filter starts as the running mean of the raw estimates (gain
+    ``max(dt/τ, 1/n)`` at the n-th): exact from the first one on a noise-free plant, and
+    not stuck for seconds at one noisy difference (0.05 m of position noise over
+    ``Te = 0.01`` s is ~7 m/s in one raw estimate).
 
     Parameters
     ----------
@@ -968,6 +971,7 @@ class WindEstimator:
         self._yl = None
         self.estimate = np.zeros(WIND_DIM) if initial is None else np.array(initial, float)
         self._started = initial is not None
+        self._n = 0
 
     def update(self, y: np.ndarray, dt: float) -> np.ndarray:
         """Fold in measurement ``y`` taken ``dt`` after the previous one; returns the estimate.
@@ -992,8 +996,15 @@ class WindEstimator:
         if not self._started:
             self.estimate = np.array([rx, ry])
             self._started = True
+            self._n = 1
         else:
             a = min(1.0, dt / self.time_constant)
+            if self._n:                         # still averaging from the start
+                self._n += 1
+                if 1.0 / self._n > a:
+                    a = 1.0 / self._n
+                else:
+                    self._n = 0
             e = self.estimate
             self.estimate = np.array([e[0] + a * (rx - e[0]), e[1] + a * (ry - e[1])])
         return self.estimate
