@@ -115,7 +115,8 @@ def test_alpha_fixed_at_one_reproduces_the_path_mode(paper_scenario, paper_traje
         assert r.steps == ref.steps
         np.testing.assert_allclose(r.alpha, 1.0, atol=1e-6)
         np.testing.assert_allclose(r.u, ref.u, atol=TOL_U, err_msg=name)
-        np.testing.assert_allclose(r.tau, ref.tau, atol=1e-6, err_msg=name)
+        # commands agree to TOL_U, so positions, and with them τ_c, to ~1e-6 s
+        np.testing.assert_allclose(r.tau, ref.tau, atol=1e-5, err_msg=name)
 
 
 def test_virtual_time_is_monotone_bounded_and_recorded(paper_scenario, paper_trajectory):
@@ -282,6 +283,9 @@ def test_paper_flight_path_beats_tracking_and_the_far_start_converges(paper_scen
     assert m_track.completed and m_path.completed
     assert m_path.path_error_rms_m < m_track.path_error_rms_m
     assert m_path.max_waypoint_miss_m <= WAYPOINT_MISS_M
+    # and the whole flight beats the L1 baseline under the same wind
+    _, m_l1 = fly(make_controller("l1", sc, traj), sc, traj)
+    assert m_path.path_error_rms_m < m_l1.path_error_rms_m
     # Fig. 8.9: from (−30, −800, 150) the vehicle joins the path and flies the waypoints
     # after the joining point in order
     res, m = fly(make_controller("path", sc, traj), sc, traj, start=FAR_START)

@@ -89,10 +89,12 @@ def test_default_expansion_and_rate_penalty_leave_no_bias(short_ref):
     input (the plant's command follows it every Te): ``reference_input = "linear"``
     (the 0.5 s hold's discretisation error is not corrected for) and ``rate_penalty =
     "deviation"`` (following the reference's own input moves costs nothing). Measured
-    without wind: 0.0035 m rms, 0.072 m with the hold, 0.021 m with absolute moves."""
-    _, m, _ = fly(short_ref)
-    _, m_hold, _ = fly(short_ref, dataclasses.replace(ControllerSettings(), reference_input="hold"))
-    _, m_abs, _ = fly(short_ref, dataclasses.replace(ControllerSettings(), rate_penalty="absolute"))
+    without wind, rate weights (1e6, 1e5): 0.0035 m rms, 0.072 m with the hold, 0.021 m
+    with absolute moves."""
+    base = dataclasses.replace(ControllerSettings(), rate_weight=(1e6, 1e5))
+    _, m, _ = fly(short_ref, base)
+    _, m_hold, _ = fly(short_ref, dataclasses.replace(base, reference_input="hold"))
+    _, m_abs, _ = fly(short_ref, dataclasses.replace(base, rate_penalty="absolute"))
     assert m.path_error_rms_m < 0.01
     assert m.path_error_rms_m < m_hold.path_error_rms_m / 5.0
     assert m.path_error_rms_m < m_abs.path_error_rms_m / 3.0

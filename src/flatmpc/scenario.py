@@ -206,7 +206,7 @@ class ControllerSettings:
     horizon: int = 7
     Q: tuple[float, ...] = (100.0, 100.0, 0.1)
     R: tuple[float, ...] = (1.0e6, 1.0e5)
-    rate_weight: tuple[float, ...] = (1.0e6, 1.0e5)
+    rate_weight: tuple[float, ...] = (3.0e5, 3.0e4)
     rate_penalty: str = "deviation"
     prediction_dt: float | tuple[float, ...] | None = 0.5
     terminal: str = "riccati"
