@@ -1,6 +1,7 @@
 """The README's table of the modes: every mode under four winds, measured from the CLI.
 
-Run: ``python benchmarks/table_modes.py [--jobs 2] [--out table.md]``. Each case is one
+Run: ``python benchmarks/table_modes.py [--jobs 2] [--out table.md]`` (``--out`` also
+writes every run's metrics to ``table.json``). Each case is one
 ``flatmpc simulate SCENARIO --mode MODE --wind WIND --json`` in a subprocess (``--jobs``
 at a time): the modes ``tracking``, ``path``, ``speed``, ``speed-linear`` and ``l1`` on the
 ``paper`` scenario (the default, well-posed controller), and ``tracking`` and ``path``
@@ -73,6 +74,8 @@ def _fmt(v: object) -> str:
     if isinstance(v, bool):
         return "yes" if v else "**no**"
     if isinstance(v, float):
+        if abs(v) < 1:
+            return f"{v:.4f}"              # millimetres: the accurate modes live there
         return f"{v:.3f}" if abs(v) < 10 else f"{v:.1f}"
     return str(v)
 
@@ -122,6 +125,8 @@ def main() -> int:
     print(text + note)
     if args.out is not None:
         args.out.write_text(text + note + "\n")
+        raw = [{"mode": lab, "wind": wl, **m} for lab, wl, m in rows]
+        args.out.with_suffix(".json").write_text(json.dumps(raw, indent=1) + "\n")
     return 0
 
 

@@ -20,6 +20,15 @@ from .style import LIMIT_STYLE, plt, save_figure
 __all__ = ["plot_errors_inputs", "plot_flight_3d", "plot_flights_3d"]
 
 
+def _metres(v: float) -> str:
+    """A distance for a title: three significant digits below 10 m (errors are often mm)."""
+    return f"{v:.3g} m" if abs(v) < 10 else f"{v:.0f} m"
+
+
+def _error_title(d: np.ndarray) -> str:
+    return f"path error rms {_metres(float(np.sqrt(np.nanmean(d ** 2))))}, max {_metres(float(np.nanmax(d)))}"
+
+
 def _draw_3d(ax, result: SimResult, traj: Trajectory, title: str, colour: str) -> None:
     t = np.linspace(traj.t0, traj.tf, 3000)
     z = traj.flat(t)
@@ -63,9 +72,8 @@ def plot_flight_3d(result: SimResult, traj: Trajectory, path: str | Path,
     ax2.set_ylabel("north x [m]")
     ax2.set_aspect("equal", adjustable="datalim")
     ax2.grid(alpha=0.3)
-    d = path_distance(traj, result.y[:, :2])
-    ax2.set_title(f"top view: path error rms {np.sqrt(np.nanmean(d**2)):.2f} m, max {np.nanmax(d):.2f} m",
-                  fontsize=11)
+    d = path_distance(traj, result.y[:, :2], extend_end=True)    # as the metric
+    ax2.set_title(f"top view: {_error_title(d)}", fontsize=11)
     ax2.legend(loc="best", fontsize=8)
     fig.tight_layout()
     return save_figure(fig, path)
@@ -79,9 +87,8 @@ def plot_flights_3d(cases: Sequence[tuple[str, SimResult]], traj: Trajectory,
     colours = ["tab:green", "tab:orange", "tab:cyan", "tab:olive"]
     for i, (label, res) in enumerate(cases):
         ax = fig.add_subplot(1, n, i + 1, projection="3d")
-        d = path_distance(traj, res.y[:, :2])
-        _draw_3d(ax, res, traj, f"{label}\npath error rms {np.sqrt(np.nanmean(d**2)):.2f} m, "
-                 f"max {np.nanmax(d):.1f} m", colours[i % len(colours)])
+        d = path_distance(traj, res.y[:, :2], extend_end=True)   # as the metric
+        _draw_3d(ax, res, traj, f"{label}\n{_error_title(d)}", colours[i % len(colours)])
     fig.tight_layout()
     return save_figure(fig, path)
 
@@ -92,7 +99,7 @@ def plot_errors_inputs(result: SimResult, traj: Trajectory, limits: Limits,
     with the reference inputs and the limits drawn."""
     t = result.t
     y, u = result.y, result.u
-    dpath = path_distance(traj, y[:, :2])
+    dpath = path_distance(traj, y[:, :2], extend_end=True)
     dtrack = np.hypot(*(y[:, :2] - result.x_ref[:, :2]).T)
     used_x = result.extras.get("x_ref_used")
     used_u = result.extras.get("u_ref_used")
@@ -103,10 +110,19 @@ def plot_errors_inputs(result: SimResult, traj: Trajectory, limits: Limits,
     ax.plot(t, dpath, color="tab:blue", lw=1.1, label="path error (to the nearest path point)")
     ax.plot(t, dtrack, color="tab:orange", lw=1.0, label="tracking error (to x_ref(τ))")
     ax.set_ylabel("distance [m]")
-    ax.set_yscale("symlog", linthresh=0.1)
+    ax.set_yscale("symlog", linthresh=0.01)         # linear below 1 cm, log above
     ax.legend(fontsize=8, loc="upper left")
     ax = axs[0, 1]
-    ax.plot(t, np.degrees(dpsi), color="tab:blue", lw=1.0)
+    dpsi_deg = np.degrees(dpsi)
+    ax.plot(t, dpsi_deg, color="tab:blue", lw=1.0)
+    # the first steps fly before the wind estimate exists (their reference is the no-wind
+    # one, the vehicle is crabbed): keep them from setting the scale
+    settled = np.abs(dpsi_deg[10:]) if dpsi_deg.size > 20 else np.abs(dpsi_deg)
+    top = float(np.nanmax(settled)) if settled.size and np.isfinite(settled).any() else 0.0
+    if top > 0 and np.nanmax(np.abs(dpsi_deg)) > 1.5 * top:
+        ax.set_ylim(-1.3 * top, 1.3 * top)
+        ax.text(0.02, 0.95, "first steps off scale (no wind estimate yet)", transform=ax.transAxes,
+                fontsize=8, va="top")
     ax.set_ylabel("heading error Ψ − Ψ_ref [deg]" + ("\n(reference used: wind-aware)"
                                                      if used_x is not None else ""))
     ax = axs[1, 0]
@@ -117,7 +133,7 @@ def plot_errors_inputs(result: SimResult, traj: Trajectory, limits: Limits,
     ax.axhline(limits.airspeed_min, **LIMIT_STYLE)
     ax.axhline(limits.airspeed_max, **LIMIT_STYLE, label="limit")
     ax.set_ylabel("airspeed v_a [m/s]")
-    ax.legend(fontsize=8, loc="lower right")
+    ax.legend(fontsize=8, loc="best")
     ax = axs[1, 1]
     ax.plot(t, u[:, 1], color="tab:green", lw=1.2, label="commanded")
     ax.plot(t, result.u_ref[:, 1], color="tab:blue", lw=1.0, ls=":", label="reference (no wind)")
@@ -126,7 +142,7 @@ def plot_errors_inputs(result: SimResult, traj: Trajectory, limits: Limits,
     ax.axhline(-limits.bank, **LIMIT_STYLE)
     ax.axhline(limits.bank, **LIMIT_STYLE, label="limit")
     ax.set_ylabel("bank Φ [rad]")
-    ax.legend(fontsize=8, loc="lower right")
+    ax.legend(fontsize=8, loc="best")
     if len(t) > 1:
         du = np.diff(u, axis=0) / result.Te
         tm = t[1:]

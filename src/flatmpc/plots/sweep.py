@@ -248,7 +248,7 @@ def plot_worst_flights(cases: Sequence[tuple[str, str, SimResult]], trajectory: 
         ax.legend(fontsize=8, loc="best")
         ax.set_title(f"{mode}: {caption}", fontsize=9.5)
         ax2 = fig.add_subplot(gs[2 * r + 1, c])
-        d = path_distance(trajectory, res.y[:, :2]) if res.steps else np.zeros(0)
+        d = path_distance(trajectory, res.y[:, :2], extend_end=True) if res.steps else np.zeros(0)
         ax2.plot(res.t, d, color=col[mode], lw=1.1)
         ax2.set_xlabel("t [s]")
         ax2.set_ylabel("path error [m]")
