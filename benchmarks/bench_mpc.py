@@ -204,6 +204,9 @@ ABLATIONS = [("default", {}), ("literal (paper-literal)", LITERAL),
              ("discretization = euler", {"discretization": "euler"}),
              ("model = time-varying", {"model": "time-varying"}),
              ("rate_weight = 0", {"rate_weight": (0.0, 0.0)}),
+             ("rate_weight = (1e6, 1e5)", {"rate_weight": (1e6, 1e5)}),
+             ("rate_penalty = absolute", {"rate_penalty": "absolute"}),
+             ("reference_input = hold", {"reference_input": "hold"}),
              ("n_lin = 50", {"n_lin": 50}), ("n_lin = 1000", {"n_lin": 1000})]
 
 

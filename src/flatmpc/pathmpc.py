@@ -84,13 +84,15 @@ Far from the path (the chapter's start at (−30, −800, 150), Fig. 8.9)
 
 Measured (3-DOF plant, paper reference, default controller; ``benchmarks/table_modes.py``)
     Under no wind, 5 m/s from the east and 8 m/s from the south-west and the north, the
-    path error rms of ``path`` (0.25, 0.22, 0.20, 0.21 m) is that of ``tracking`` (0.26,
-    0.24, 0.18, 0.20 m) within ±10 %: with the wind-aware reference and the wind-feasible
-    timing the tracking controller does not lag, so re-timing has little to remove.
+    path error rms of ``path`` is 2–3 mm under every wind, while ``tracking``'s grows from
+    3 mm without wind to 7–8 mm under wind (it lags along the path and cuts the turns a
+    little): re-timing does make the error insensitive to the wind (the chapter's claim),
+    at a millimetre scale once the reference is wind-aware and wind-feasibly timed.
     ``speed`` and ``speed-linear`` are within a few per cent of ``path`` (the chapter's
-    "no discernible difference"). The printed (8.32) as the α column (``b2_form =
-    "chapter"``) leaves the path by 46 m rms under 5 m/s from the east; the adaptive
-    horizon changes the rms by a few per cent.
+    "no discernible difference"). The L1 baseline: 5 mm, 0.16 m, 6.4 m and 0.34 m. The
+    printed (8.32) as the α column (``b2_form = "chapter"``) leaves the path by 2.2 m rms
+    (7.9 m max) under 5 m/s from the east, 700 times the Taylor form's 3.1 mm; the
+    adaptive horizon changes the rms by a few per cent.
 """
 
 from __future__ import annotations
