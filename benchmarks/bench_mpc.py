@@ -1,6 +1,6 @@
 """Speed of the tracking MPC, and a nonlinear MPC of the same problem for comparison.
 
-Run: ``PYTHONPATH=src python benchmarks/bench_mpc.py [--quick] [--no-nmpc] [--study]``.
+Run: ``PYTHONPATH=src python benchmarks/bench_mpc.py [--quick] [--no-nmpc] [--study | --study-only]``.
 
 Prints, for the default controller on the paper scenario (3-DOF plant):
 
@@ -220,9 +220,14 @@ def study(sc, traj) -> None:
                          simulation=dataclasses.replace(sc.simulation, wind=wind))
             _, m = run_case(s, traj)
             print(f"{label:38s} {('5@90' if wind.speed else 'none'):>10s} {m.completed!s:>5s} "
-                  f"{m.path_error_rms_m:9.3f} {m.path_error_max_m:9.3f} {m.tracking_error_rms_m:9.3f} "
-                  f"{m.max_waypoint_miss_m:8.3f} {m.rate_violation_max:5.2g} {m.input_violation_max:5.2g}",
-                  flush=True)
+                  f"{_m(m.path_error_rms_m):>9s} {_m(m.path_error_max_m):>9s} "
+                  f"{_m(m.tracking_error_rms_m):>9s} {_m(m.max_waypoint_miss_m):>8s} "
+                  f"{m.rate_violation_max:5.2g} {m.input_violation_max:5.2g}", flush=True)
+
+
+def _m(v: float) -> str:
+    """Metres: four decimals below 1 m (the default controller's errors are millimetres)."""
+    return f"{v:.4f}" if abs(v) < 1 else f"{v:.3f}" if abs(v) < 100 else f"{v:.1f}"
 
 
 def main() -> None:
@@ -230,10 +235,14 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", help="fewer steps per measurement")
     ap.add_argument("--no-nmpc", action="store_true", help="skip the CasADi/IPOPT comparison")
     ap.add_argument("--study", action="store_true", help="also fly the ablation table")
+    ap.add_argument("--study-only", action="store_true", help="only fly the ablation table")
     a = ap.parse_args()
     n = 1500 if a.quick else 4000
     sc, traj = _paper()
     s = sc.controller
+    if a.study_only:
+        study(sc, traj)
+        return
     print(f"paper reference: {traj.duration:.1f} s, {traj.length:.0f} m; controller: Np={s.horizon}, "
           f"prediction_dt={s.prediction_dt}, N_l={s.n_lin}, {s.discretization}, terminal={s.terminal}")
     gc.collect()

@@ -109,8 +109,11 @@ def worst_runs(rows: Sequence[dict[str, Any]], modes: Sequence[str]) -> dict[str
 
 
 def _f(v: Any, nd: int = 2) -> str:
+    """``nd`` decimals; two significant digits below 0.1 (millimetre errors stay visible)."""
     if v is None or (isinstance(v, float) and not math.isfinite(v)):
         return "–"
+    if v != 0 and abs(v) < 0.1:
+        return f"{v:.2g}"
     return f"{v:.{nd}f}"
 
 
@@ -249,7 +252,7 @@ def write_report(out_dir: str | os.PathLike[str], spec: SweepSpec, trajectory: T
                 how = ("completed" if r["completed"] else
                        f"NOT completed ({r['end']}, {gap:.0f} m from the last waypoint)")
                 cap = (f"{run.wind.label()}, {gusts}, start {run.start}\n"
-                       f"path error rms {r['path_error_rms_m']:.2f} m\n{how}")
+                       f"path error rms {r['path_error_rms_m']:.3g} m\n{how}")
                 cases.append((m, cap, res))
         md.append("")
         if cases:

@@ -115,8 +115,8 @@ def run(args: argparse.Namespace) -> int:
         for (cid, plant), fut in futs.items():
             results[f"{cid}__{plant}"] = fut.result()
             m = results[f"{cid}__{plant}"]["metrics"]
-            print(f"  {plant} {cid}: path error rms {m['path_error_rms_m']:.2f} m, "
-                  f"max waypoint miss {m['max_waypoint_miss_m']:.2f} m, wall {m['wall_s']:.1f} s")
+            print(f"  {plant} {cid}: path error rms {m['path_error_rms_m']:.3g} m, "
+                  f"max waypoint miss {m['max_waypoint_miss_m']:.3g} m, wall {m['wall_s']:.1f} s")
 
     summary: dict[str, Any] = {"reference": plan_summary(p), "cases": {}}
     lines = ["| case | plant | " + " | ".join(_COLUMNS) + " |",
