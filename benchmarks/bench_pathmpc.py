@@ -1,10 +1,12 @@
 """Per-step wall time of the path-following MPC modes (``path``, ``speed``, ``speed-linear``).
 
-Run: ``python benchmarks/bench_pathmpc.py [--steps N] [--wind 5@90]``. The reference is the
+Run: ``python benchmarks/bench_pathmpc.py [--steps N] [--wind 5@90] [--repeat 3]``. The reference is the
 paper scenario's (planned once); each mode flies it in closed loop on the 3-DOF plant under
 the wind from the start on the path, and ``controller.step`` is timed (the plant is not):
 re-timing (8.20), references, models and every QP solve of the step. BLAS is limited to
-one thread. Prints the median and the 99th percentile in ms, and the targets
+one thread. Each mode flies ``--repeat`` times and the flight with the lowest median is
+reported (the least disturbed by other processes on a shared machine, as ``timeit``
+does); prints its median and 99th percentile in ms, the median thread CPU time, and the targets
 (``path`` <= 0.3 ms, ``speed`` and ``speed-linear`` <= 1 ms median); the tracking step is
 timed the same way first, for scale (the machine's speed varies). No assertion.
 """
@@ -31,8 +33,9 @@ CLASSES = {"tracking": TrackingMPC, "path": PathMPC, "speed": SpeedMPC,
            "speed-linear": SpeedLinearMPC}
 
 
-def bench(mode: str, scenario, traj, steps: int) -> np.ndarray:
-    """Step times [s] of ``mode`` over ``steps`` closed-loop steps."""
+def bench(mode: str, scenario, traj, steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """Step times [s] of ``mode`` over ``steps`` closed-loop steps: wall clock and the
+    thread's CPU time (which leaves out the time slices other processes take)."""
     ctrl = CLASSES[mode](traj, scenario.limits, scenario.controller)
     plant = make_plant(scenario)
     t0 = np.array([traj.t0])
@@ -43,19 +46,24 @@ def bench(mode: str, scenario, traj, steps: int) -> np.ndarray:
     Te = scenario.controller.Te
     ctrl.reset(traj.t0, plant.output(), np.array([va, 0.0]))
     times = np.empty(steps)
+    cpu = np.empty(steps)
+    pc, tt = time.perf_counter, time.thread_time
     for k in range(steps):
         y = plant.output()
-        t1 = time.perf_counter()
+        t1, c1 = pc(), tt()
         u = ctrl.step(traj.t0 + k * Te, y)
-        times[k] = time.perf_counter() - t1
+        cpu[k] = tt() - c1
+        times[k] = pc() - t1
         plant.step(u, Te)
-    return times
+    return times, cpu
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=6000, help="closed-loop steps per mode (default 6000)")
     ap.add_argument("--wind", default="5@90", help="wind, e.g. 5@90 (default)")
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="flights per mode; the one with the lowest median is reported (default 3)")
     args = ap.parse_args()
     sc = load_scenario("paper")
     sc = sc.with_(simulation=dataclasses.replace(sc.simulation, wind=parse_wind(args.wind)))
@@ -64,14 +72,18 @@ def main() -> None:
         print(f"paper reference, {args.steps} steps per mode, wind {sc.simulation.wind.label()}, "
               f"prediction steps {sc.controller.stage_dts}")
         for mode in CLASSES:
-            ms = 1e3 * bench(mode, sc, traj, args.steps)
+            runs = [bench(mode, sc, traj, args.steps) for _ in range(max(1, args.repeat))]
+            wall, cpu = min(runs, key=lambda r: float(np.median(r[0])))
+            ms = 1e3 * wall
             med, p99 = float(np.median(ms)), float(np.percentile(ms, 99))
+            cpu_med = 1e3 * float(np.median(cpu))
             if mode in TARGET_MS:
                 ok = "ok" if med <= TARGET_MS[mode] else "ABOVE TARGET"
                 note = f"(target median <= {TARGET_MS[mode]} ms: {ok})"
             else:
                 note = "(for scale: the tracking step on this machine now)"
-            print(f"{mode:13s} step median {med:6.3f} ms  p99 {p99:6.3f} ms  {note}")
+            print(f"{mode:13s} step median {med:6.3f} ms  p99 {p99:6.3f} ms  "
+                  f"(cpu median {cpu_med:6.3f} ms)  {note}")
 
 
 if __name__ == "__main__":

@@ -224,6 +224,27 @@ class TestTable:
             LinearizationTable(traj, 5, 0.1, state_scale=[1, 1])
 
 
+def test_select_one_with_a_hint_is_the_global_nearest_cell():
+    """The local test of select_one (previous cell's neighbours first) never changes the
+    answer of the KD-tree, whatever the hint, near the path or far from it."""
+    traj = sine_reference()
+    tab = LinearizationTable(traj, 80, 0.5, "rk4")
+    rng = np.random.default_rng(4)
+    t = rng.uniform(traj.t0, traj.tf, 300)
+    x, u = traj.state_input(t)
+    x = x + rng.normal(0.0, 1.0, x.shape) * rng.choice([0.1, 3.0, 60.0], (300, 1))
+    u = u + rng.normal(0.0, 0.05, u.shape)
+    want = tab.select(x, u)
+    local = 0
+    for i in range(300):
+        for hint in (int(want[i]), int(rng.integers(0, 80)), None):
+            assert tab.select_one(x[i], u[i], hint) == want[i]
+        j = int(want[i])
+        f = tab.features(x[i], u[i])[0]
+        local += np.linalg.norm(tab._feats[j] - f) <= 0.5 * tab._nbr_r[j]
+    assert local > 50                      # the local test does decide many of them
+
+
 def test_dare_batch_matches_scipy():
     traj = sine_reference()
     tab = LinearizationTable(traj, 6, 0.5, "rk4")

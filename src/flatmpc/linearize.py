@@ -69,6 +69,7 @@ WIND_DIM = 2
 
 _TWO_PI = 2.0 * np.pi
 _FD_STEP_D = 1e-4   # m/s, wind finite-difference step (f is affine in d for the UAV)
+_LOCAL_K = 8        # neighbours tried before the KD-tree in LinearizationTable.select_one
 
 
 def _plain_uav(system: FlatSystem) -> bool:
@@ -490,7 +491,19 @@ class LinearizationTable:
         fd, self.A, self.B = discrete_jacobians(sys_, self.x, self.u, self.dt, self.method, dw)
         self.d = fd - np.einsum("nij,nj->ni", self.A, self.x) - np.einsum("nij,nj->ni", self.B, self.u)
         self.E = wind_jacobian(sys_, self.x, self.u, self.dt, self.method, wind)
-        self.tree = cKDTree(self.features(self.x, self.u))
+        feats = self.features(self.x, self.u)
+        self.tree = cKDTree(feats)
+        # for the local test of select_one: each point's K nearest points and the distance
+        # to its (K+1)-th (no point outside the K is nearer to it than that)
+        k = min(_LOCAL_K, feats.shape[0])
+        if k < feats.shape[0]:
+            dist, idx = self.tree.query(feats, k=k + 1)
+            self._nbr = np.ascontiguousarray(idx[:, :k])
+            self._nbr_r = dist[:, k].copy()
+        else:                       # every point is a neighbour: the local test is exact
+            self._nbr = np.tile(np.arange(k), (k, 1))
+            self._nbr_r = np.full(k, np.inf)
+        self._feats = feats
         self._P_cache.clear()
 
     @property
@@ -551,14 +564,29 @@ class LinearizationTable:
         fu[1:] = u_ref[1:n]
         return self.select(fx, fu)
 
-    def select_one(self, x: np.ndarray, u: np.ndarray) -> int:
-        """:meth:`select` for one pair ``x (n_x,)``, ``u (n_u,)`` (the per-step call)."""
+    def select_one(self, x: np.ndarray, u: np.ndarray, hint: int | None = None) -> int:
+        """:meth:`select` for one pair ``x (n_x,)``, ``u (n_u,)`` (the per-step call).
+
+        ``hint``, the cell of the previous step, allows an exact local test first: with
+        ``d_j`` the distance to point ``j`` and ``r_j`` the distance from ``j`` to the
+        nearest point outside its K neighbours, every outside point is at least
+        ``r_j − d_j`` away (triangle inequality), so the nearest of the K is the nearest
+        of all when it is within that; otherwise the KD-tree answers.
+        """
         xl = x.tolist()
         ul = u.tolist()
         f = [xl[i] * s for i, s in self._lin_b]
         f += [s * math.cos(xl[i]) for i, s in self._lin_a]
         f += [s * math.sin(xl[i]) for i, s in self._lin_a]
         f += [ul[i] * s for i, s in self._lin_u]
+        if hint is not None and 0 <= hint < self._nbr_r.size:
+            cand = self._nbr[hint]
+            diff = self._feats[cand] - f
+            d2 = np.einsum("ij,ij->i", diff, diff)
+            m = int(d2.argmin())
+            dj = math.sqrt(float(np.dot(self._feats[hint] - f, self._feats[hint] - f)))
+            if math.sqrt(float(d2[m])) <= self._nbr_r[hint] - dj:
+                return int(cand[m])
         return int(self.tree.query(f)[1])
 
     # --- models ------------------------------------------------------------------------------

@@ -1214,7 +1214,8 @@ class TrackingMPC(Controller):
             cells = table.select_stages(x, self._u_prev, x_ref, u_ref, self._feat_x, self._feat_u)
             changed = self._cells is None or not np.array_equal(cells, self._cells)
         else:
-            j = table.select_one(x, self._u_prev)
+            j = table.select_one(x, self._u_prev,
+                                 None if self._cells is None else int(self._cells[0]))
             changed = self._cells is None or j != self._cells[0]
             cells = self._cells if not changed else np.full(N, j)
         if changed:

@@ -468,7 +468,7 @@ class PathMPC(TrackingMPC):
         if s.model == "time-varying" and n > 1:
             cells = table.select_stages(x, self._u_prev, x_ref, u_ref, st.fx, st.fu)
         else:
-            j = table.select_one(x, self._u_prev)
+            j = table.select_one(x, self._u_prev, None if st.cells is None else int(st.cells[0]))
             if st.cells is not None and st.wind_key == self.rebuilds and st.cells[0] == j:
                 return False, None
             cells = np.full(n, j)
