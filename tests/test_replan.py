@@ -32,6 +32,12 @@ def _check_switch(res, met, sc):
     k = int(np.searchsorted(res.t, t_sw))
     jump = np.hypot(*(res.x_ref[k, :2] - res.x_ref[k - 1, :2]))
     assert jump < 2 * 25.0 * res.Te
+    # nor, much, does the wind-aware reference input: the new controller continues the
+    # wind estimate (a fresh estimator flew the no-wind reference for its first step: a
+    # 4 m/s, 0.065 rad jump here). What remains (0.35–0.55 m/s of airspeed) is the new
+    # reference's own wind-feasible airspeed profile, planned from its start.
+    used = res.extras["u_ref_used"]
+    assert abs(used[k, 0] - used[k - 1, 0]) < 1.0 and abs(used[k, 1] - used[k - 1, 1]) < 0.02
     assert met.rate_violation_max == 0.0 and met.input_violation_max == 0.0
     assert met.completed, met.end
     assert met.max_waypoint_miss_m < 2.0

@@ -1140,6 +1140,17 @@ class TrackingMPC(Controller):
         self.last_solution = None
         self.info = StepInfo(tau=float(t0), horizon=self.N)
 
+    def carry_wind(self, estimate: np.ndarray) -> None:
+        """Continue from a wind estimate (a controller taking over mid-flight, e.g. at a
+        replanning switch): call after :meth:`reset`; without it the first step would fly
+        the no-wind reference until the estimator has differenced two measurements."""
+        if self._known_wind is not None:
+            return
+        e = self._estimator
+        e.estimate = np.array(estimate, float)
+        e._started = True
+        e._n = 0
+
     def _one_step(self, x: np.ndarray, u: np.ndarray, w: np.ndarray,
                   u_end: np.ndarray | None = None) -> np.ndarray:
         """``f^d`` of every stage with its own step, ``(N, 3)`` (input ramped to ``u_end``

@@ -187,12 +187,16 @@ class ReplanningController(Controller):
         if tau_pred + 1e-9 < tau_s:
             return
         self._pending = None
+        w_prev = getattr(self.inner, "wind_estimate", None)
         self.inner = self.factory(self.scenario, new)
         lead = max(0.0, tau_pred - tau_s)       # < one step: where on the new reference we are
         self._offset = t - lead
         # reset at exactly the local time the next call to step passes (t − offset, not
         # lead: the two differ by rounding, and a 1e-15 s step is not a measurement period)
         self.inner.reset(t - self._offset, y, self._u_last)
+        carry = getattr(self.inner, "carry_wind", None)
+        if carry is not None and w_prev is not None:
+            carry(w_prev)                       # the wind does not change at a switch
         self.references.append((t, new))
         r = self.records[k]
         self.records[k] = ReplanRecord(r.t, r.kind, r.ok, r.reason, r.plan_s, r.tau_switch, t)
