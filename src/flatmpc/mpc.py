@@ -973,6 +973,13 @@ class WindEstimator:
         self._started = initial is not None
         self._n = 0
 
+    def continue_from(self, estimate: np.ndarray) -> None:
+        """Take ``estimate`` as the filter's state (the next raw estimates are low-passed
+        into it, not averaged from scratch); the measurement history is kept."""
+        self.estimate = np.array(estimate, float)
+        self._started = True
+        self._n = 0
+
     def update(self, y: np.ndarray, dt: float) -> np.ndarray:
         """Fold in measurement ``y`` taken ``dt`` after the previous one; returns the estimate.
 
@@ -1144,12 +1151,13 @@ class TrackingMPC(Controller):
         """Continue from a wind estimate (a controller taking over mid-flight, e.g. at a
         replanning switch): call after :meth:`reset`; without it the first step would fly
         the no-wind reference until the estimator has differenced two measurements."""
-        if self._known_wind is not None:
-            return
-        e = self._estimator
-        e.estimate = np.array(estimate, float)
-        e._started = True
-        e._n = 0
+        if self._known_wind is None:
+            self._estimator.continue_from(estimate)
+
+    def _u_end(self, u_ref: np.ndarray, n: int) -> np.ndarray | None:
+        """Stage-end inputs of the expansion about the reference (``reference_input``):
+        ``u_ref[..., 1:n+1, :]`` when it is interpolated, ``None`` when it is held."""
+        return u_ref[..., 1:n + 1, :] if self.settings.reference_input == "linear" else None
 
     def _one_step(self, x: np.ndarray, u: np.ndarray, w: np.ndarray,
                   u_end: np.ndarray | None = None) -> np.ndarray:
@@ -1243,8 +1251,7 @@ class TrackingMPC(Controller):
         P = self._P if (changed and s.terminal == "riccati") else None
         if s.affine == "reference":
             # expansion about the reference: c_k = f^d(x_k^ref, u_k^ref, w) − x_{k+1}^ref
-            fd = self._one_step(x_ref[:N], u_ref[:N], w_mod,
-                                u_ref[1:N + 1] if s.reference_input == "linear" else None)
+            fd = self._one_step(x_ref[:N], u_ref[:N], w_mod, self._u_end(u_ref, N))
             fd -= x_ref[1:]
             sol = self.mpc.solve(x, self._u_prev, self._A, self._B, None, x_ref, u_ref[:N], P=P,
                                  model_changed=changed, c=fd)

@@ -503,10 +503,6 @@ class PathMPC(TrackingMPC):
                                          None if u_end is None else u_end[..., ks, :])
         return out
 
-    def _u_end(self, u_ref: np.ndarray, n: int) -> np.ndarray | None:
-        """The stage-end inputs of the expansion about the reference (``reference_input``)."""
-        return u_ref[..., 1:n + 1, :] if self.settings.reference_input == "linear" else None
-
     def _affine(self, st: _Stages, x_ref: np.ndarray, u_ref: np.ndarray,
                 w_mod: np.ndarray) -> np.ndarray:
         """``c`` (the model's residual along the reference, ``affine = "reference"``) or
