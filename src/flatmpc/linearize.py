@@ -584,7 +584,8 @@ class LinearizationTable:
             diff = self._feats[cand] - f
             d2 = np.einsum("ij,ij->i", diff, diff)
             m = int(d2.argmin())
-            dj = math.sqrt(float(np.dot(self._feats[hint] - f, self._feats[hint] - f)))
+            dh = self._feats[hint] - f
+            dj = math.sqrt(float(dh @ dh))
             if math.sqrt(float(d2[m])) <= self._nbr_r[hint] - dj:
                 return int(cand[m])
         return int(self.tree.query(f)[1])
