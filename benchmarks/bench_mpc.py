@@ -53,17 +53,24 @@ def time_steps(traj, limits: Limits, settings: ControllerSettings, n_steps: int,
     x0 = traj.state(t0)[0]
     plant.reset(np.array([x0[0], x0[1], traj.altitude]), float(x0[2]), float(traj.input(t0)[0, 0]))
     ctrl.reset(t0, plant.output(), np.array([float(traj.input(t0)[0, 0]), 0.0]))
+    wall, cpu = timed_loop(ctrl, plant, t0, settings.Te, n_steps)
+    return wall, cpu, ctrl
+
+
+def timed_loop(ctrl, plant, t0: float, Te: float, n_steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """Fly ``n_steps`` from the current (reset) state; per-step (wall, thread CPU) seconds of
+    ``ctrl.step`` (the plant is not timed)."""
     wall = np.empty(n_steps)
     cpu = np.empty(n_steps)
     pc, tt = time.perf_counter, time.thread_time
     for k in range(n_steps):
         y = plant.output()
         a, b = pc(), tt()
-        u = ctrl.step(t0 + k * settings.Te, y)
+        u = ctrl.step(t0 + k * Te, y)
         cpu[k] = tt() - b
         wall[k] = pc() - a
-        plant.step(u, settings.Te)
-    return wall, cpu, ctrl
+        plant.step(u, Te)
+    return wall, cpu
 
 
 def _ms(a: np.ndarray) -> str:

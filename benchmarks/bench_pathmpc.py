@@ -15,11 +15,11 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import time
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 
+from bench_mpc import timed_loop  # the same timed closed loop (this directory)
 from flatmpc.commands.simulate import make_plant
 from flatmpc.linearize import air_relative_reference
 from flatmpc.mpc import TrackingMPC
@@ -45,17 +45,7 @@ def bench(mode: str, scenario, traj, steps: int) -> tuple[np.ndarray, np.ndarray
     plant.reset(np.array([xw[0, 0], xw[0, 1], traj.altitude]), float(xw[0, 2]), va)
     Te = scenario.controller.Te
     ctrl.reset(traj.t0, plant.output(), np.array([va, 0.0]))
-    times = np.empty(steps)
-    cpu = np.empty(steps)
-    pc, tt = time.perf_counter, time.thread_time
-    for k in range(steps):
-        y = plant.output()
-        t1, c1 = pc(), tt()
-        u = ctrl.step(traj.t0 + k * Te, y)
-        cpu[k] = tt() - c1
-        times[k] = pc() - t1
-        plant.step(u, Te)
-    return times, cpu
+    return timed_loop(ctrl, plant, traj.t0, Te, steps)
 
 
 def main() -> None:
