@@ -289,7 +289,7 @@ def _cli_cases(tmp_path: Path) -> list[tuple[list[str], str]]:
         (["simulate", "--start", "1e7,0,150"], "--start"),
         (["simulate", "--start", "nan,0,0"], "--start"),
         (["trajectory", _toml(tmp_path, "te0", "Te = 0.01", "Te = 0")], "Te"),
-        (["trajectory", _toml(tmp_path, "h0", "horizon = 7", "horizon = 0")], "horizon"),
+        (["trajectory", _toml(tmp_path, "h0", "Te = 0.01\n", "Te = 0.01\nhorizon = 0\n")], "horizon"),
         (["trajectory", _toml(tmp_path, "minmax", "airspeed = [18.0, 25.0]", "airspeed = [25.0, 18.0]")],
          "airspeed"),
         (["trajectory", _toml(tmp_path, "negrate", "bank_rate = 0.04", "bank_rate = -0.04")], "bank_rate"),

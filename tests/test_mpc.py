@@ -171,8 +171,9 @@ def test_every_solution_satisfies_its_constraints():
     for _ in range(20):
         A, B, d, xr, ur, x0, Q, R, P = random_problem(rng)
         u_prev = rng.uniform(-0.5, 0.5, 2)
+        # iterations enough to converge: the constraints are checked at OSQP's tolerance
         mpc = LinearMPC(3, 2, 6, Q, R, [-0.6, -0.4], [0.6, 0.4], P=P, du_first=[0.05, 0.02],
-                        du_stage=[0.2, 0.1])
+                        du_stage=[0.2, 0.1], osqp_settings={"max_iter": 4000})
         sol = mpc.solve(x0, u_prev, A, B, d, xr, ur)
         assert sol.status in (SolverStatus.OK, SolverStatus.INACCURATE)
         _check_constraints(mpc, sol, x0, u_prev, A, B, d)

@@ -33,6 +33,10 @@ WINDS = ("5@90", "8@225", "8@0")   # 5 m/s from the east, 8 m/s from two other d
 FAR_START = np.array([-30.0, -800.0, 150.0])    # the chapter's Fig. 8.9
 
 
+#: The horizon the Remark 8.8 cases are written for: 7 uniform stages of 0.5 s.
+_UNIFORM_7 = {"horizon": 7, "prediction_dt": 0.5}
+
+
 def _scenario(paper_scenario, wind="0,0", **controller):
     sc = paper_scenario
     sc = sc.with_(simulation=dataclasses.replace(sc.simulation, wind=parse_wind(wind)))
@@ -194,7 +198,8 @@ def test_speed_search_finds_the_minimum_of_the_cost(paper_scenario, paper_trajec
 @pytest.mark.parametrize("alpha, n", [(0.5, 14), (1.5, 5), (1.0, 7)])
 def test_adaptive_horizon_keeps_the_span(paper_scenario, paper_trajectory, cls, alpha, n):
     # Remark 8.8 (well-posed reading): n = min{n : Σ α_s dt >= N_p dt}, from the last α
-    sc = _scenario(paper_scenario, alpha_bounds=(alpha, alpha), adaptive_horizon=True)
+    sc = _scenario(paper_scenario, alpha_bounds=(alpha, alpha), adaptive_horizon=True,
+                   **_UNIFORM_7)
     horizons = list(_horizons(cls, sc, paper_trajectory))
     assert horizons[-1] == n and set(horizons) <= {7, n}
 
@@ -214,9 +219,10 @@ def _horizons(cls, sc, traj):
 
 def test_adaptive_horizon_is_off_by_default_and_for_path(paper_scenario, paper_trajectory):
     sc = _scenario(paper_scenario, alpha_bounds=(0.5, 0.5))
-    assert set(_horizons(SpeedLinearMPC, sc, paper_trajectory)) == {7}
+    n = sc.controller.horizon
+    assert set(_horizons(SpeedLinearMPC, sc, paper_trajectory)) == {n}
     sc = _scenario(paper_scenario, adaptive_horizon=True)
-    assert set(_horizons(PathMPC, sc, paper_trajectory)) == {7}
+    assert set(_horizons(PathMPC, sc, paper_trajectory)) == {n}
 
 
 # --------------------------------------------------------------------------- far start

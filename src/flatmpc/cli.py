@@ -52,10 +52,33 @@ def _parser() -> argparse.ArgumentParser:
     return p
 
 
+#: Options whose value is a comma-separated number list that may start with a minus sign.
+_LIST_OPTIONS = ("--start", "--wind", "--noise")
+
+
+def _join_negative_values(argv: Sequence[str]) -> list[str]:
+    """``--start -30,-800,150`` → ``--start=-30,-800,150``: argparse would take a value that
+    starts with ``-`` (and is not a plain number) for an option."""
+    out: list[str] = []
+    it = iter(argv)
+    for a in it:
+        if a in _LIST_OPTIONS:
+            nxt = next(it, None)
+            if nxt is not None and nxt.startswith("-") and len(nxt) > 1 and (nxt[1].isdigit() or nxt[1] == "."):
+                out.append(f"{a}={nxt}")
+                continue
+            out.append(a)
+            if nxt is not None:
+                out.append(nxt)
+            continue
+        out.append(a)
+    return out
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the process exit status."""
     parser = _parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(_join_negative_values(sys.argv[1:] if argv is None else argv))
     try:
         # flatmpc's matrices are small: multi-threaded BLAS only adds contention there
         # (measured 10-100x slower planning on a busy 2-core machine)

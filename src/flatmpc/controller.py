@@ -24,6 +24,7 @@ class SolverStatus:
     FALLBACK_REF = 3      #: solver failed and nothing to shift; the (rate-limited) reference input
     NO_SOLVER = 4     #: controller without an optimiser (e.g. L1)
     BAD_MEASUREMENT = 5   #: measurement rejected (non-finite / out of range); fallback applied
+    MAX_ITER = 6      #: iteration limit reached; OSQP's last iterate applied (projected onto the bounds)
 
 
 @dataclass

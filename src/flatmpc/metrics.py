@@ -34,6 +34,13 @@ All distances are horizontal (north, east) in metres; positions are the measurem
     Median and 99th percentile of the per-step optimisation wall time [ms].
 ``solver_failures``
     Steps whose status is a fallback (``SolverStatus.FALLBACK_SHIFT`` or ``FALLBACK_REF``).
+``solver_unconverged``
+    Steps whose plan is OSQP's iterate at its iteration limit (``SolverStatus.MAX_ITER``):
+    applied (projected onto the input and rate bounds) rather than replaced by a fallback.
+``retimings``
+    Steps at which the virtual time was set by the closest-point search (8.20): every
+    step in the path modes and L1, the re-initialisations in tracking
+    (``controller.tracking_retime``).
 ``steps``
     Recorded controller steps.
 ``wall_s``
@@ -94,6 +101,8 @@ class Metrics:
     wall_s: float
     flight_time_s: float
     altitude_error_max_m: float = 0.0
+    solver_unconverged: int = 0
+    retimings: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-able dict."""
@@ -282,4 +291,6 @@ def compute_metrics(result: SimResult, trajectory: Trajectory, limits: Limits,
         wall_s=float(result.wall_s),
         flight_time_s=float(result.t[-1] - result.t[0]),
         altitude_error_max_m=float(np.max(np.abs(result.y[:, 3] - trajectory.altitude))),
+        solver_unconverged=int(np.count_nonzero(result.status == SolverStatus.MAX_ITER)),
+        retimings=int(np.count_nonzero(np.isfinite(result.tau_c))),
     )

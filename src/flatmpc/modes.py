@@ -6,6 +6,8 @@ accepts; a name without a registry entry yet is reported as "not available yet".
 
 from __future__ import annotations
 
+import dataclasses
+import math
 from collections.abc import Callable
 
 from .controller import Controller
@@ -23,9 +25,21 @@ MODE_NAMES = ("tracking", "path", "speed", "speed-linear", "l1")
 
 
 def _tracking(scenario: Scenario, trajectory: Trajectory) -> Controller:
-    from .mpc import TrackingMPC
+    """Time-based tracking (8.18); with a finite ``controller.tracking_retime`` its clock
+    is re-initialised by (8.20) whenever the error passes that distance — the path
+    controller's clock under a :class:`~flatmpc.pathfollow.RetimingPolicy` threshold,
+    so both share one capture and one re-timing."""
+    cs = scenario.controller
+    if math.isinf(cs.tracking_retime):
+        from .mpc import TrackingMPC
 
-    return TrackingMPC(trajectory, scenario.limits, scenario.controller)
+        return TrackingMPC(trajectory, scenario.limits, cs)
+    from .pathmpc import PathMPC
+
+    ctrl = PathMPC(trajectory, scenario.limits,
+                   dataclasses.replace(cs, retime_threshold=cs.tracking_retime))
+    ctrl.name = "tracking"
+    return ctrl
 
 
 def _path(scenario: Scenario, trajectory: Trajectory) -> Controller:

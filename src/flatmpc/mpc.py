@@ -33,8 +33,13 @@ clipped into the box), so the QP is always feasible.
 
 Fallback
 --------
-When OSQP does not return ``solved`` or ``solved inaccurate`` with a finite solution, no
-garbage reaches the plant: the input of the last successful plan for the current time
+At OSQP's iteration limit (``max_iter``, which bounds the step's worst-case time) its
+last iterate is applied if finite (:attr:`SolverStatus.MAX_ITER`, counted in
+:attr:`LinearMPC.status_counts`): ADMM's iterate after hundreds of iterations is close to
+the optimum and, projected onto the bounds like every command, is a better command than
+the previous plan (README, "Robust flight", has the measured difference).
+When OSQP returns no usable solution (infeasible, non-finite, ...), no garbage reaches the
+plant: the input of the last successful plan for the current time
 (the plan shifted by the steps elapsed since, :attr:`SolverStatus.FALLBACK_SHIFT`) is
 applied; once that plan is exhausted (or if there never was one), the reference input
 (:attr:`SolverStatus.FALLBACK_REF`). Either is projected onto the current box and rate
@@ -106,7 +111,7 @@ DEFAULT_OSQP: dict[str, Any] = {
     "verbose": False,
     "eps_abs": 1e-5,
     "eps_rel": 1e-5,
-    "max_iter": 4000,
+    "max_iter": 400,
     "polishing": False,
     "warm_starting": True,
     "adaptive_rho": True,
@@ -115,7 +120,8 @@ DEFAULT_OSQP: dict[str, Any] = {
 
 _SOLVED = int(osqp.SolverStatus.OSQP_SOLVED)
 _INF = 1e30         # OSQP's infinity
-_OK = (_SOLVED, int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE))
+_MAX_ITER = int(osqp.SolverStatus.OSQP_MAX_ITER_REACHED)
+_OK = (_SOLVED, int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE), _MAX_ITER)
 _TWO_PI = 2.0 * np.pi
 _INV_TWO_PI = 1.0 / _TWO_PI
 
@@ -630,7 +636,8 @@ class LinearMPC:
             np.add(x_ref[1:], sol[: N * nx].reshape(N, nx), out=xs[1:])
             us = u_ref + sol[N * nx: self._n_xu].reshape(N, nu)
             np.minimum(np.maximum(us[0], lo0, out=us[0]), hi0, out=us[0])
-            status = SolverStatus.OK if st == _SOLVED else SolverStatus.INACCURATE
+            status = (SolverStatus.OK if st == _SOLVED else
+                      SolverStatus.MAX_ITER if st == _MAX_ITER else SolverStatus.INACCURATE)
             self._plan = us
             self._since = 0
             out = MPCSolution(us, xs, status, time.perf_counter() - t_start, iters, stxt)
@@ -1044,8 +1051,8 @@ class TrackingMPC(Controller):
     wind : Wind, optional
         The wind, when known (e.g. in simulation); default: estimated by a
         :class:`WindEstimator` from the measurements.
-    wind_filter_s : float
-        Time constant of the wind estimator [s].
+    wind_filter_s : float, optional
+        Time constant of the wind estimator [s]; default ``settings.wind_filter_s``.
     wind_tol : float
         The linearization table is rebuilt along the wind-aware reference when the wind
         used for the reference moves more than this from the table's [m/s].
@@ -1072,7 +1079,7 @@ class TrackingMPC(Controller):
 
     def __init__(self, trajectory: Trajectory, limits: Limits | None = None,
                  settings: ControllerSettings | None = None, *, wind: Wind | None = None,
-                 wind_filter_s: float = 2.0, wind_tol: float = 0.2,
+                 wind_filter_s: float | None = None, wind_tol: float = 0.2,
                  osqp_settings: dict[str, Any] | None = None) -> None:
         self.trajectory = trajectory
         self.limits = limits = Limits() if limits is None else limits
@@ -1110,7 +1117,7 @@ class TrackingMPC(Controller):
         self._E = np.empty((N, 3, WIND_DIM))
         self._d0 = np.empty((N, 3))
         self._known_wind = None if wind is None else wind.vector
-        self._estimator = WindEstimator(wind_filter_s)
+        self._estimator = WindEstimator(s.wind_filter_s if wind_filter_s is None else wind_filter_s)
         if not np.isfinite(wind_tol) or wind_tol < 0:
             raise ScenarioError(f"wind_tol: expected a finite number >= 0 m/s, got {wind_tol!r}")
         self.wind_tol = float(wind_tol)

@@ -270,7 +270,7 @@ class PathMPC(TrackingMPC):
 
     def __init__(self, trajectory: Trajectory, limits: Limits | None = None,
                  settings: ControllerSettings | None = None, path: PathSettings | None = None,
-                 *, wind: Wind | None = None, wind_filter_s: float = 2.0, wind_tol: float = 0.2,
+                 *, wind: Wind | None = None, wind_filter_s: float | None = None, wind_tol: float = 0.2,
                  osqp_settings: dict[str, Any] | None = None) -> None:
         super().__init__(trajectory, limits, settings, wind=wind, wind_filter_s=wind_filter_s,
                          wind_tol=wind_tol, osqp_settings=osqp_settings)
@@ -690,7 +690,7 @@ class SpeedMPC(PathMPC):
                           select=self.evaluations == 0, cd=cd)
         cells = st.cells
         self.evaluations += 1
-        if sol.status not in (SolverStatus.OK, SolverStatus.INACCURATE):
+        if sol.status not in (SolverStatus.OK, SolverStatus.INACCURATE, SolverStatus.MAX_ITER):
             return math.inf, (sol, cells, x_ref, u_ref, alpha)
         return self._cost(st, sol, x_ref, u_ref, alpha), (sol, cells, x_ref, u_ref, alpha)
 

@@ -62,7 +62,8 @@ def _jsonable(d: dict[str, Any]) -> dict[str, Any]:
 
 
 def run_case(scenario: Scenario, trajectory: Trajectory, mode: str = "tracking",
-             start: np.ndarray | None = None) -> tuple[SimResult, Metrics]:
+             start: np.ndarray | None = None,
+             heading: float | None = None) -> tuple[SimResult, Metrics]:
     """Fly one case; returns ``(SimResult, Metrics)``.
 
     Parameters
@@ -77,8 +78,13 @@ def run_case(scenario: Scenario, trajectory: Trajectory, mode: str = "tracking",
     start : array_like (3,), optional
         Start ``(x, y, h)``; default on the reference, crabbed into the wind (heading and
         airspeed of the wind-aware flat maps, at the wind-feasible rate of the reference
-        when the controller re-times it). An off-reference start points the vehicle
-        at the reference's start (or ``simulation.path_start_heading``).
+        when the controller re-times it). An off-reference start (more than 1 m from the
+        reference's start) takes the heading and airspeed of the same maps at the
+        *closest point* of the path (the vehicle starts parallel to the path, in its
+        direction of travel), unless a heading is given.
+    heading : float, optional
+        Initial heading [rad] (from north toward east); default
+        ``simulation.path_start_heading`` for a given ``start``, else as described there.
 
     Raises
     ------
@@ -104,35 +110,40 @@ def run_case(scenario: Scenario, trajectory: Trajectory, mode: str = "tracking",
     inner = controller
     controller = MeasurementGuard(controller, scenario.limits)
     plant = make_plant(scenario)
-    heading = airspeed = None
-    if start is None:
-        t0 = np.array([trajectory.t0])
-        flags = trajectory.flags(t0, trajectory.system.q)
-        cs = scenario.controller
-        if cs.timing == "wind-feasible" and cs.wind_reference and trajectory.system.q <= 2:
-            # the controllers fly the path at the wind-feasible rate σ: start at its
-            # airspeed and crab angle, not at the (possibly infeasible) nominal ones
-            from .mpc import WindTiming, controller_sampler, retime_flags
-
-            timing = WindTiming(controller_sampler(trajectory, cs), scenario.limits)
-            timing.update(scenario.simulation.wind.vector)
-            flags = retime_flags(flags, *timing.rate(t0))
-        xw, uw = air_relative_reference(trajectory.system, flags,
-                                        scenario.simulation.wind.vector, trajectory.state(t0))
-        heading = float(xw[0, 2])
-        lim = scenario.limits
-        airspeed = float(np.clip(uw[0, 0], lim.airspeed_min, lim.airspeed_max))
-    else:
+    if heading is None and start is not None:
+        heading = scenario.simulation.path_start_heading
+    if heading is not None and not math.isfinite(heading):
+        raise ScenarioError(f"start heading: expected a finite angle, got {heading!r}")
+    t_join = trajectory.t0
+    if start is not None:
         start = np.asarray(start, float)
         d = float(path_distance(trajectory, start[None, :2])[0]) if np.all(np.isfinite(start)) else math.inf
         if d > MAX_START_DISTANCE_M:
             raise ScenarioError(f"--start: {start.tolist()} is {d:.0f} m from the reference path; "
                                 f"expected a start within {MAX_START_DISTANCE_M:.0f} m of the mission area")
         p0 = trajectory.flat(trajectory.t0)[0]
-        dx, dy = p0[0] - start[0], p0[1] - start[1]
-        if math.hypot(dx, dy) > 1.0:
-            heading = (scenario.simulation.path_start_heading
-                       if scenario.simulation.path_start_heading is not None else math.atan2(dy, dx))
+        if math.hypot(p0[0] - start[0], p0[1] - start[1]) > 1.0:
+            from .pathfollow import ClosestPoint
+
+            t_join = ClosestPoint(trajectory).reset(start[:2])
+    # heading and airspeed of the wind-aware flat maps where the vehicle joins the path
+    tj = np.array([t_join])
+    flags = trajectory.flags(tj, trajectory.system.q)
+    cs = scenario.controller
+    if cs.timing == "wind-feasible" and cs.wind_reference and trajectory.system.q <= 2:
+        # the controllers fly the path at the wind-feasible rate σ: start at its
+        # airspeed and crab angle, not at the (possibly infeasible) nominal ones
+        from .mpc import WindTiming, controller_sampler, retime_flags
+
+        timing = WindTiming(controller_sampler(trajectory, cs), scenario.limits)
+        timing.update(scenario.simulation.wind.vector)
+        flags = retime_flags(flags, *timing.rate(tj))
+    xw, uw = air_relative_reference(trajectory.system, flags,
+                                    scenario.simulation.wind.vector, trajectory.state(tj))
+    if heading is None:
+        heading = float(xw[0, 2])
+    lim = scenario.limits
+    airspeed = float(np.clip(uw[0, 0], lim.airspeed_min, lim.airspeed_max))
     w = scenario.simulation.wind
     meta: dict[str, Any] = {"scenario": scenario.name, "mode": mode, "wind": [w.dx, w.dy],
                             "wind_label": w.label()}

@@ -132,6 +132,12 @@ class Mission:
         object.__setattr__(self, "waypoints", wps)
 
 
+#: ``prediction_dt = "auto"``: the first stages' step [s], how many, and the step after [s].
+AUTO_FIRST_DT = 0.25
+AUTO_FIRST_STEPS = 4
+AUTO_DT = 0.5
+
+
 @dataclass(frozen=True)
 class ControllerSettings:
     """MPC settings (the ``[controller]`` table).
@@ -155,10 +161,14 @@ class ControllerSettings:
         reference input's own moves (following the reference costs nothing);
         ``"absolute"``: the moves themselves (the plan then lags a varying reference
         input). See :class:`flatmpc.mpc.LinearMPC`.
-    prediction_dt : float, tuple of ``horizon`` floats, or None
+    prediction_dt : float, tuple of ``horizon`` floats, "auto", or None
         Step(s) of the prediction model [s]: one step for every stage, or one per stage
         (a non-uniform horizon, short steps first); ``None`` means ``Te`` (the chapter's
-        choice). See README, "Default controller", for the measured choice.
+        choice); ``"auto"`` (default) is :data:`AUTO_FIRST_STEPS` stages of
+        :data:`AUTO_FIRST_DT` then stages of :data:`AUTO_DT` — with the default 20 stages
+        a 9 s look-ahead, long enough for the bank-rate limit (0.04 rad/s) to be seen,
+        with short first stages for a quick reaction to gusts. See README, "Robust
+        flight", for the measured choice.
     terminal : str
         ``"riccati"`` (terminal cost from the discrete Riccati equation of the local
         linearization) or ``"none"`` (the chapter's literal problem).
@@ -200,15 +210,27 @@ class ControllerSettings:
     retime_threshold : float
         Path mode: re-time only when the distance to the reference exceeds this [m]
         (0 re-times every step).
+    tracking_retime : float
+        Tracking mode: re-initialise the virtual time by the closest point (8.20) whenever
+        the vehicle is farther than this from its reference point [m] (the chapter's
+        "whenever the real trajectory steers too far away from the reference"); the
+        re-timings are counted (``retimings`` in the metrics). ``inf``: never (pure
+        time-based tracking, the chapter's (8.18)).
+    wind_filter_s : float
+        Time constant of the wind estimator's mean-wind filter [s]
+        (:class:`flatmpc.mpc.WindEstimator`): long against the correlation time of
+        turbulence (Dryden ``L/V`` ≈ 8 s at 150 m), so that gusts do not drive the
+        wind-aware reference; the estimate still starts as the running mean of the raw
+        estimates, exact from the first step under a steady wind.
     """
 
     Te: float = 0.01
-    horizon: int = 7
+    horizon: int = 20
     Q: tuple[float, ...] = (100.0, 100.0, 0.1)
     R: tuple[float, ...] = (1.0e6, 1.0e5)
     rate_weight: tuple[float, ...] = (3.0e5, 3.0e4)
     rate_penalty: str = "deviation"
-    prediction_dt: float | tuple[float, ...] | None = 0.5
+    prediction_dt: float | tuple[float, ...] | str | None = "auto"
     terminal: str = "riccati"
     wind_model: bool = True
     wind_reference: bool = True
@@ -222,6 +244,8 @@ class ControllerSettings:
     alpha_weight: float = 1.0
     adaptive_horizon: bool = False
     retime_threshold: float = 0.0
+    tracking_retime: float = 10.0
+    wind_filter_s: float = 30.0
 
     def __post_init__(self) -> None:
         _num("controller.Te", self.Te, lo=0.0, lo_open=True)
@@ -243,6 +267,10 @@ class ControllerSettings:
             if np.any(pd <= 0):
                 raise ScenarioError(f"controller.prediction_dt: expected steps > 0 s, got {list(pd)}")
             object.__setattr__(self, "prediction_dt", tuple(float(v) for v in pd))
+        elif isinstance(self.prediction_dt, str):
+            if self.prediction_dt != "auto":
+                raise ScenarioError(f"controller.prediction_dt: expected a step in s, {self.horizon} "
+                                    f"steps or 'auto', got {self.prediction_dt!r}")
         elif self.prediction_dt is not None:
             _num("controller.prediction_dt", self.prediction_dt, lo=0.0, lo_open=True)
         if self.terminal not in ("riccati", "none"):
@@ -274,6 +302,12 @@ class ControllerSettings:
         if not isinstance(self.adaptive_horizon, bool):
             raise ScenarioError(f"controller.adaptive_horizon: expected true or false, got {self.adaptive_horizon!r}")
         _num("controller.retime_threshold", self.retime_threshold, lo=0.0)
+        trt = self.tracking_retime
+        if isinstance(trt, bool) or not isinstance(trt, (int, float)) or math.isnan(trt) or trt <= 0:
+            raise ScenarioError(f"controller.tracking_retime: expected a distance > 0 m (inf for "
+                                f"never), got {trt!r}")
+        object.__setattr__(self, "tracking_retime", float(trt))
+        _num("controller.wind_filter_s", self.wind_filter_s, lo=0.0, lo_open=True)
 
     @property
     def dt_pred(self) -> float:
@@ -285,6 +319,9 @@ class ControllerSettings:
         """Prediction step of every stage [s], ``horizon`` values."""
         if isinstance(self.prediction_dt, tuple):
             return self.prediction_dt
+        if self.prediction_dt == "auto":
+            k = min(AUTO_FIRST_STEPS, self.horizon)
+            return (AUTO_FIRST_DT,) * k + (AUTO_DT,) * (self.horizon - k)
         dt = self.Te if self.prediction_dt is None else float(self.prediction_dt)
         return (dt,) * self.horizon
 
@@ -343,7 +380,7 @@ class SimulationSettings:
     path_start : ndarray (3,) or None
         Start of the vehicle in the path-following runs (the chapter's (−30, −800, 150)).
     path_start_heading : float or None
-        Heading at ``path_start`` [rad]; ``None`` points it at the reference's start.
+        Heading at ``path_start`` [rad]; ``None``: the path's heading at its closest point.
     noise_std : tuple of 6 floats or None
         Standard deviations of measurement noise on ``(x, y, Ψ, h, v_a, Φ)`` (m, rad, m/s).
     delay_steps : int

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import math
 import json
 from pathlib import Path
 from typing import Any
@@ -31,10 +32,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--wind", metavar="DX,DY|SPEED@FROM_DEG", default=None,
                    help="steady wind: components 'dx,dy' [m/s north,east] or a speed and the "
                         "direction it blows from, e.g. '5@90' (5 m/s from the east)")
-    p.add_argument("--start", metavar="X,Y,Z", default=None,
-                   help="start of the vehicle [m north,east,altitude] (default: on the reference, "
-                        "with the heading and airspeed of the wind-aware flat maps, i.e. crabbed "
-                        "into the wind; an off-reference start points at the reference's start)")
+    p.add_argument("--start", metavar="X,Y,Z[,HEADING_DEG]", default=None,
+                   help="start of the vehicle [m north,east,altitude] and optionally its heading "
+                        "[deg from north toward east] (default: on the reference, with the heading "
+                        "and airspeed of the wind-aware flat maps, i.e. crabbed into the wind; an "
+                        "off-reference start without a heading flies the path's direction at its "
+                        "closest point)")
     p.add_argument("--gusts", choices=("none", "light", "moderate"), default=None,
                    help="Dryden turbulence preset on the 6-DOF plant (default: the scenario's, none)")
     p.add_argument("--seed", type=int, default=None, help="seed of the turbulence (default: the scenario's, 0)")
@@ -50,15 +53,21 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def parse_start(text: str) -> np.ndarray:
-    """``"X,Y,Z"`` (or ``"X,Y"``) → array; :class:`ScenarioError` naming ``--start`` otherwise."""
+def parse_start(text: str) -> tuple[np.ndarray, float | None]:
+    """``"X,Y,Z[,HEADING_DEG]"`` (or ``"X,Y"``) → ``(position, heading [rad] or None)``.
+
+    Raises :class:`ScenarioError` naming ``--start`` for anything else.
+    """
     try:
         v = np.array([float(s) for s in text.split(",")])
     except ValueError:
         v = np.zeros(0)
-    if v.shape not in ((2,), (3,)) or not np.all(np.isfinite(v)):
-        raise ScenarioError(f"--start: expected 'X,Y,Z' (m north,east,altitude), got {text!r}")
-    return v
+    if v.shape not in ((2,), (3,), (4,)) or not np.all(np.isfinite(v)):
+        raise ScenarioError(f"--start: expected 'X,Y,Z[,HEADING_DEG]' (m north,east,altitude; "
+                            f"heading in degrees from north toward east), got {text!r}")
+    if v.size == 4:
+        return v[:3], math.radians(float(v[3]))
+    return v, None
 
 
 def _override(sc: Any, args: argparse.Namespace) -> Any:
@@ -106,9 +115,9 @@ def run(args: argparse.Namespace) -> int:
         from ..modes import make_controller
 
         make_controller(args.mode, sc, None)  # type: ignore[arg-type]  # raises "not available yet"
-    start = parse_start(args.start) if args.start is not None else None
+    start, heading = parse_start(args.start) if args.start is not None else (None, None)
     traj = plan(sc.mission, sc.limits, sc.planner).trajectory
-    res, met = run_case(sc, traj, args.mode, start)
+    res, met = run_case(sc, traj, args.mode, start, heading)
     summary = {"scenario": sc.name, "mode": args.mode, "plant": sc.simulation.plant,
                "wind": sc.simulation.wind.label(), **met.to_dict()}
     if args.mode == "tracking":
