@@ -91,7 +91,8 @@ def test_default_expansion_and_rate_penalty_leave_no_bias(short_ref):
     "deviation"`` (following the reference's own input moves costs nothing). Measured
     without wind, rate weights (1e6, 1e5): 0.0035 m rms, 0.072 m with the hold, 0.021 m
     with absolute moves."""
-    base = dataclasses.replace(ControllerSettings(), rate_weight=(1e6, 1e5))
+    base = dataclasses.replace(ControllerSettings(), rate_weight=(1e6, 1e5), horizon=7,
+                               prediction_dt=0.5)
     _, m, _ = fly(short_ref, base)
     _, m_hold, _ = fly(short_ref, dataclasses.replace(base, reference_input="hold"))
     _, m_abs, _ = fly(short_ref, dataclasses.replace(base, rate_penalty="absolute"))

@@ -1,0 +1,101 @@
+"""Off-nominal flight: starts off the reference, a gusty 6-DOF flight that used to fall into
+a limit cycle at the bank-rate limit, and the tracking clock re-timed by (8.20).
+
+Each test failed on the controller of 2026-12-14 (3.5 s horizon, 2 s wind filter, starts
+pointed at the reference's start, tracking never re-timed); the numbers in the docstrings
+are what that controller and this one measured.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from flatmpc.cli import _join_negative_values
+from flatmpc.commands.simulate import parse_start
+from flatmpc.errors import ScenarioError
+from flatmpc.runner import run_case
+from flatmpc.wind import parse_wind
+
+#: Largest waypoint miss after the capture on the 3-DOF plant (issue 13) [m].
+CAPTURE_MISS_M = 2.0
+
+
+def _with_sim(sc, **sim):
+    if "wind" in sim:
+        sim["wind"] = parse_wind(sim["wind"])
+    return sc.with_(simulation=dataclasses.replace(sc.simulation, **sim))
+
+
+def test_start_two_metres_off_flies_along_the_path(paper_scenario, paper_trajectory):
+    """From (1, 2) tracking used to point back at the reference start, turn around and
+    miss the waypoints by 537 m (not completed); the default heading is now the path's at
+    its closest point."""
+    res, m = run_case(paper_scenario, paper_trajectory, "tracking", np.array([1.0, 2.0, 150.0]))
+    assert m.completed
+    assert m.max_waypoint_miss_m < CAPTURE_MISS_M
+    psi0 = float(res.y[0, 2])
+    psi_ref = float(paper_trajectory.state(np.array([paper_trajectory.t0]))[0, 2])
+    assert abs(math.remainder(psi0 - psi_ref, 2 * math.pi)) < 0.05
+
+
+@pytest.mark.slow
+def test_tracking_retimes_from_a_start_facing_away(paper_scenario, paper_trajectory):
+    """60 m off the path, heading opposite to it: tracking's clock runs on while the
+    vehicle turns around, so it is re-initialised by (8.20) past ``tracking_retime`` and
+    counted; every waypoint after the capture is flown within 2 m."""
+    t = np.array([20.0])
+    z, zd = paper_trajectory.flat(t)[0], paper_trajectory.flat(t, 1)[0]
+    n = np.array([-zd[1], zd[0]]) / math.hypot(*zd)
+    start = np.array([*(z + 60.0 * n), 150.0])
+    heading = math.atan2(-zd[1], -zd[0])
+    res, m = run_case(paper_scenario, paper_trajectory, "tracking", start, heading)
+    assert m.completed
+    assert m.retimings > 0
+    # waypoints after the capture: those the reference reaches after the first 60 s
+    wt = np.asarray(paper_trajectory.waypoint_times)[1:]
+    late = np.asarray(m.waypoint_miss_m)[wt > 60.0]
+    assert late.size >= 4 and late.max() < CAPTURE_MISS_M
+    # the pure time-based tracking (the chapter's) never re-times
+    literal = paper_scenario.with_(controller=dataclasses.replace(
+        paper_scenario.controller, tracking_retime=math.inf))
+    _, m_lit = run_case(literal, paper_trajectory, "tracking", start, heading)
+    assert m_lit.retimings == 0
+
+
+@pytest.mark.slow
+def test_gusty_6dof_flight_has_no_limit_cycle_at_the_bank_rate_limit(paper_scenario,
+                                                                      paper_trajectory):
+    """6-DOF, 4 m/s from the east, light turbulence, seed 0: the 3.5 s horizon fell into a
+    limit cycle (bank swinging between ±0.43 rad at the ±0.04 rad/s rate limit, heading
+    error ±40°, 64 m rms, not completed; L1 2.2 m). Measured now: 3.2 m rms, heading error
+    at most 8.6°, the bank at its limit 0.4 % of the flight."""
+    sc = _with_sim(paper_scenario, plant="6dof", wind="4@90", gusts="light", seed=0)
+    res, m = run_case(sc, paper_trajectory, "path")
+    assert m.completed
+    assert m.path_error_rms_m < 5.0
+    e = np.remainder(res.y[:, 2] - res.extras["x_ref_used"][:, 2] + np.pi, 2 * np.pi) - np.pi
+    assert np.degrees(np.abs(e).max()) < 20.0
+    at_limit = float(np.mean(np.abs(res.u[:, 1]) > 0.98 * sc.limits.bank))
+    assert at_limit < 0.05, at_limit
+
+
+def test_start_parsing_takes_a_heading_and_negative_lists():
+    p, h = parse_start("-30,-800,150,45")
+    np.testing.assert_array_equal(p, [-30.0, -800.0, 150.0])
+    assert h == pytest.approx(math.pi / 4)
+    assert parse_start("1,2,150")[1] is None
+    with pytest.raises(ScenarioError, match="--start"):
+        parse_start("1,2,3,4,5")
+    assert _join_negative_values(["simulate", "--start", "-30,-800,150", "--wind", "-5,0"]) == \
+        ["simulate", "--start=-30,-800,150", "--wind=-5,0"]
+    assert _join_negative_values(["--start", "1,2,3"]) == ["--start", "1,2,3"]
+
+
+def test_tracking_retime_is_validated(paper_scenario):
+    for bad in (0.0, -1.0, float("nan"), True):
+        with pytest.raises(ScenarioError, match="controller.tracking_retime"):
+            dataclasses.replace(paper_scenario.controller, tracking_retime=bad)
