@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from .errors import ScenarioError
-from .metrics import Metrics, compute_metrics, path_distance
+from .metrics import Metrics, compute_metrics
 from .plant import Plant
 from .scenario import Scenario
 from .sim import SimResult, simulate
@@ -116,16 +116,18 @@ def run_case(scenario: Scenario, trajectory: Trajectory, mode: str = "tracking",
         raise ScenarioError(f"start heading: expected a finite angle, got {heading!r}")
     t_join = trajectory.t0
     if start is not None:
+        from .pathfollow import ClosestPoint
+
         start = np.asarray(start, float)
-        d = float(path_distance(trajectory, start[None, :2])[0]) if np.all(np.isfinite(start)) else math.inf
-        if d > MAX_START_DISTANCE_M:
+        closest = ClosestPoint(trajectory)      # one global search (8.20): distance and time
+        t_closest = closest.reset(start[:2])
+        d = closest.distance if np.all(np.isfinite(start)) else math.inf
+        if not d <= MAX_START_DISTANCE_M:
             raise ScenarioError(f"--start: {start.tolist()} is {d:.0f} m from the reference path; "
                                 f"expected a start within {MAX_START_DISTANCE_M:.0f} m of the mission area")
         p0 = trajectory.flat(trajectory.t0)[0]
         if math.hypot(p0[0] - start[0], p0[1] - start[1]) > 1.0:
-            from .pathfollow import ClosestPoint
-
-            t_join = ClosestPoint(trajectory).reset(start[:2])
+            t_join = t_closest
     # heading and airspeed of the wind-aware flat maps where the vehicle joins the path
     tj = np.array([t_join])
     flags = trajectory.flags(tj, trajectory.system.q)
