@@ -73,14 +73,15 @@ def serial_rows(small_spec, short_ref, tmp_path_factory):
     ("2.5:2.5:1", (2.5,)),
 ])
 def test_parse_grid(text, expected):
-    assert S.parse_grid(text, "--wind-speed") == pytest.approx(expected, abs=0)
+    assert S.parse_grid(text, "wind_speeds") == pytest.approx(expected, abs=0)
 
 
 @pytest.mark.parametrize("text", ["", "a", "0:10:0", "0:10:-1", "10:0:1", "0:1", "1:2:3:4", "nan",
                                   "0:inf:1", "1,,2"])
-def test_parse_grid_errors_name_the_option(text):
-    with pytest.raises(ScenarioError, match="--wind-speed"):
-        S.parse_grid(text, "--wind-speed")
+def test_parse_grid_errors_name_the_field(text):
+    with pytest.raises(ScenarioError, match="^wind_speeds: ") as err:
+        S.parse_grid(text, "wind_speeds")
+    assert err.value.field == "wind_speeds"
 
 
 def test_directions_are_taken_modulo_360():
@@ -89,9 +90,9 @@ def test_directions_are_taken_modulo_360():
 
 
 def test_parse_names():
-    assert S.parse_names("light,none,light", "--gusts", S.GUST_PRESETS) == ("light", "none")
-    with pytest.raises(ScenarioError, match="--gusts.*'strong'"):
-        S.parse_names("none,strong", "--gusts", S.GUST_PRESETS)
+    assert S.parse_names("light,none,light", "gusts", S.GUST_PRESETS) == ("light", "none")
+    with pytest.raises(ScenarioError, match="^gusts: .*'strong'"):
+        S.parse_names("none,strong", "gusts", S.GUST_PRESETS)
 
 
 # --------------------------------------------------------------------------- spec and runs
@@ -105,20 +106,21 @@ def test_spec_collapses_calm_directions_and_gust_free_seeds(paper_scenario):
     assert spec.n_runs == 2 * 3 * 4 * 1
 
 
-@pytest.mark.parametrize("kw, option", [
-    ({"wind_speeds": (18.0,)}, "--wind-speed"),          # paper's minimum airspeed is 18 m/s
-    ({"wind_speeds": (-1.0,)}, "--wind-speed"),
-    ({"wind_from_deg": (360.0,)}, "--wind-from"),
-    ({"gusts": ("light",)}, "--gusts"),                  # 3-DOF plant: no turbulence model
-    ({"modes": ("hover",)}, "--modes"),
-    ({"seeds": 0}, "--seeds"),
-    ({"plant": "2dof"}, "--plant"),
-    ({"duration_s": 0.0}, "--duration"),
-    ({"starts": (S.Start("a"), S.Start("a"))}, "--starts"),
+@pytest.mark.parametrize("kw, field", [
+    ({"wind_speeds": (18.0,)}, "wind_speeds"),           # paper's minimum airspeed is 18 m/s
+    ({"wind_speeds": (-1.0,)}, "wind_speeds"),
+    ({"wind_from_deg": (360.0,)}, "wind_from_deg"),
+    ({"gusts": ("light",)}, "gusts"),                    # 3-DOF plant: no turbulence model
+    ({"modes": ("hover",)}, "modes"),
+    ({"seeds": 0}, "seeds"),
+    ({"plant": "2dof"}, "plant"),
+    ({"duration_s": 0.0}, "duration_s"),
+    ({"starts": (S.Start("a"), S.Start("a"))}, "starts"),
 ])
-def test_spec_rejects_bad_values_naming_the_option(paper_scenario, kw, option):
-    with pytest.raises(ScenarioError, match=option):
+def test_spec_rejects_bad_values_naming_the_field(paper_scenario, kw, field):
+    with pytest.raises(ScenarioError, match=f"^{field}: ") as err:
         S.SweepSpec(paper_scenario, **kw)
+    assert err.value.field == field
 
 
 def test_run_id_is_pinned_and_the_same_in_another_process():
@@ -217,9 +219,9 @@ def test_start_files(tmp_path, short_ref):
     assert t[0].position == (10.0, 20.0, 150.0) and t[1].heading_deg == 45.0
     bad = tmp_path / "bad.csv"
     bad.write_text("x,y\n1,2\n3,oops\n")
-    with pytest.raises(ScenarioError, match=r"--starts: .*bad.csv: line 3"):
+    with pytest.raises(ScenarioError, match=r"^starts: .*bad.csv: line 3"):
         S.load_starts(bad, 150.0)
-    with pytest.raises(ScenarioError, match="--starts.*no such file"):
+    with pytest.raises(ScenarioError, match="^starts: .*no such file"):
         S.parse_starts(str(tmp_path / "missing.csv"), 150.0)
 
 
@@ -285,7 +287,7 @@ def test_interrupted_sweep_resumes_with_only_the_missing_runs(small_spec, short_
         flown.append(run.run_id)
         return real(run, *a, **k)
 
-    monkeypatch.setattr(S, "execute", counting)
+    monkeypatch.setattr("flatmpc.sweep.backends.execute", counting)  # the serial back end's
     res = S.run_sweep(small_spec, tmp_path, trajectory=short_ref, workers=0)
     assert (res.skipped, res.ran) == (2, 2)
     assert set(flown) == {r["run_id"] for r in serial_rows} - set(first)
@@ -303,7 +305,7 @@ def test_a_run_that_raises_is_recorded_not_raised(small_spec, short_ref, tmp_pat
         return None, Metrics(True, "end of reference", [0.5], 0.5, 0.25, 1.0, 0.3, 0.0, 0.0,
                              0.1, 0.2, 0, 600, 0.1, 6.0)
 
-    monkeypatch.setattr(S, "fly", fly)
+    monkeypatch.setattr("flatmpc.sweep.flight.fly", fly)  # the one execute calls
     res = S.run_sweep(small_spec, tmp_path, trajectory=short_ref, workers=0)
     assert (res.ran, res.failed, res.lost) == (4, 2, 0)
     rows = S.read_runs(tmp_path / "runs.csv")

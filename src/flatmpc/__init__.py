@@ -6,7 +6,7 @@ stay in their own modules (``flatmpc.fixedwing_plant``, ``flatmpc.plots``, ``fla
 
 from .controller import Controller, SolverStatus, StepInfo
 from .errors import (FlatMPCError, InfeasibleTrajectoryError, ResultFileError, ScenarioError,
-                     SimulationError, SolverError, TrajectoryFileError)
+                     SimulationError, SolverError, SweepError, TrajectoryFileError)
 from .faults import MeasurementGuard, SensorFaults
 from .flat import FlatSystem
 from .guidance import L1Guidance
@@ -30,7 +30,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "FlatMPCError", "InfeasibleTrajectoryError", "ResultFileError", "ScenarioError",
-    "SimulationError", "SolverError", "TrajectoryFileError",
+    "SimulationError", "SolverError", "SweepError", "TrajectoryFileError",
     "Controller", "SolverStatus", "StepInfo", "FlatSystem", "UAV3DOF", "Limits", "Wind",
     "Mission", "Event", "MovingTarget", "Scenario", "load_scenario",
     "Trajectory", "Plan", "plan", "plan_trajectory", "plan_scenario", "verify",

@@ -11,6 +11,7 @@ from __future__ import annotations
 __all__ = [
     "FlatMPCError",
     "ScenarioError",
+    "SweepError",
     "InfeasibleTrajectoryError",
     "TrajectoryFileError",
     "ResultFileError",
@@ -25,6 +26,42 @@ class FlatMPCError(Exception):
 
 class ScenarioError(FlatMPCError, ValueError):
     """A scenario, option or API argument is malformed (names the field and value)."""
+
+
+class SweepError(ScenarioError):
+    """A sweep setting is malformed, or its runs table cannot be used.
+
+    The message is ``"<name>: <detail>"``, ``name`` defaulting to ``field``. A front end
+    that names the settings otherwise (the CLI's ``--wind-speed`` for ``wind_speeds``)
+    re-raises it with its own ``name``.
+
+    Parameters
+    ----------
+    field : str
+        The setting at fault, as the library names it: a field of
+        :class:`flatmpc.sweep.SweepSpec` (``"plant"``, ``"wind_speeds"``, ...), a
+        parameter of :func:`flatmpc.sweep.run_sweep` (``"workers"``, ``"scheduler"``,
+        ``"trajectory"``) or ``"runs_table"``.
+    detail : str
+        What was expected and what was given.
+    name : str, optional
+        How the message names the setting (default ``field``).
+
+    Attributes
+    ----------
+    field, detail, name : str
+        As given (``name`` resolved).
+    """
+
+    def __init__(self, field: str, detail: str, name: str | None = None) -> None:
+        self.field = field
+        self.detail = detail
+        self.name = field if name is None else name
+        super().__init__(f"{self.name}: {detail}")
+
+    def __reduce__(self) -> tuple[type[SweepError], tuple[str, str, str]]:
+        # pickled with every argument (the default would pass only the message)
+        return type(self), (self.field, self.detail, self.name)
 
 
 class InfeasibleTrajectoryError(FlatMPCError, ValueError):

@@ -10,13 +10,33 @@ syntax, collapsing rules, start files and the table format: :mod:`flatmpc.sweep`
 from __future__ import annotations
 
 import argparse
+import contextlib
 import shlex
 import sys
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
 
-__all__ = ["add_parser", "run", "ProgressLine"]
+from ..errors import SweepError
+
+__all__ = ["add_parser", "run", "ProgressLine", "OPTIONS"]
+
+#: Field of a :class:`~flatmpc.errors.SweepError` (the library's name of a setting) →
+#: the option that sets it.
+OPTIONS = {
+    "modes": "--modes",
+    "plant": "--plant",
+    "wind_speeds": "--wind-speed",
+    "wind_from_deg": "--wind-from",
+    "gusts": "--gusts",
+    "seeds": "--seeds",
+    "starts": "--starts",
+    "duration_s": "--duration",
+    "workers": "--workers",
+    "scheduler": "--scheduler",
+    "runs_table": "--out",
+}
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
@@ -113,8 +133,28 @@ class ProgressLine:
             self._open = False
 
 
+@contextlib.contextmanager
+def named_options() -> Iterator[None]:
+    """Re-raise a :class:`~flatmpc.errors.SweepError` worded with the option of its field.
+
+    ``wind_speeds: expected ...`` becomes ``--wind-speed: expected ...`` (same class and
+    ``field``); an error of a field no option sets (see :data:`OPTIONS`) passes unchanged.
+    """
+    try:
+        yield
+    except SweepError as e:
+        option = OPTIONS.get(e.field)
+        if option is None:
+            raise
+        raise SweepError(e.field, e.detail, option) from None
+
+
 def build_spec(args: argparse.Namespace) -> Any:
-    """The :class:`~flatmpc.sweep.SweepSpec` of the parsed options (errors name the option)."""
+    """The :class:`~flatmpc.sweep.SweepSpec` of the parsed options.
+
+    Errors are :class:`~flatmpc.errors.SweepError` naming the library's field; run this
+    inside :func:`named_options` to have them name the option.
+    """
     from ..modes import MODE_NAMES
     from ..scenario import load_scenario
     from ..sweep import (
@@ -129,11 +169,11 @@ def build_spec(args: argparse.Namespace) -> Any:
     sc = load_scenario(args.scenario)
     return SweepSpec(
         scenario=sc,
-        modes=parse_names(args.modes, "--modes", MODE_NAMES),
+        modes=parse_names(args.modes, "modes", MODE_NAMES),
         plant=args.plant or sc.simulation.plant,
-        wind_speeds=parse_grid(args.wind_speed, "--wind-speed"),
-        wind_from_deg=parse_directions(args.wind_from, "--wind-from"),
-        gusts=parse_names(args.gusts, "--gusts", GUST_PRESETS),
+        wind_speeds=parse_grid(args.wind_speed, "wind_speeds"),
+        wind_from_deg=parse_directions(args.wind_from, "wind_from_deg"),
+        gusts=parse_names(args.gusts, "gusts", GUST_PRESETS),
         seeds=args.seeds,
         starts=parse_starts(args.starts, float(sc.mission.start[2])),
         duration_s=args.duration,
@@ -141,6 +181,12 @@ def build_spec(args: argparse.Namespace) -> Any:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run ``flatmpc sweep``; errors of the sweep name the option at fault."""
+    with named_options():
+        return _run(args)
+
+
+def _run(args: argparse.Namespace) -> int:
     from ..errors import ScenarioError
     from ..io import save_trajectory, write_json
     from ..sweep import plan_reference, run_sweep
