@@ -181,11 +181,11 @@ def bench_nmpc(traj, limits: Limits, settings: ControllerSettings, n_steps: int)
     N = settings.horizon
     for k in range(n_steps):
         y = plant.output()
-        u_prev = ctrl._u_prev.copy()
+        u_prev = ctrl.u_prev.copy()
         u = ctrl.step(t0 + k * settings.Te, y)
         xr, ur = (a.copy() for a in ctrl.last_reference)
         xr[:, 2] += 2 * np.pi * np.round((y[2] - xr[0, 2]) / (2 * np.pi))
-        P = ctrl._P if ctrl._P is not None else np.diag(settings.Q)
+        P = ctrl.horizon(N).P if ctrl.horizon(N).P is not None else np.diag(settings.Q)
         un, times[k] = nmpc.solve(y[:3], u_prev, xr, ur[:N], P, ctrl.wind_estimate)
         diff[k] = np.max(np.abs(un - u) / np.array([1.0, 0.1]))
         plant.step(u, settings.Te)

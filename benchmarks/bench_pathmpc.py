@@ -23,7 +23,7 @@ from bench_mpc import timed_loop  # the same timed closed loop (this directory)
 from flatmpc.commands.simulate import make_plant
 from flatmpc.linearize import air_relative_reference
 from flatmpc.mpc import TrackingMPC
-from flatmpc.pathmpc import PathMPC, SpeedLinearMPC, SpeedMPC
+from flatmpc.mpc import PathMPC, SpeedLinearMPC, SpeedMPC
 from flatmpc.planner import plan
 from flatmpc.scenario import load_scenario
 from flatmpc.wind import parse_wind

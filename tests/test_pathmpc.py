@@ -19,7 +19,7 @@ from flatmpc.guidance import L1Guidance
 from flatmpc.linearize import air_relative_reference
 from flatmpc.metrics import compute_metrics, path_distance, polyline_distance
 from flatmpc.modes import make_controller
-from flatmpc.pathmpc import PathMPC, PathSettings, SpeedLinearMPC, SpeedMPC
+from flatmpc.mpc import PathMPC, PathSettings, SpeedLinearMPC, SpeedMPC
 from flatmpc.plant import UAV3DOFPlant
 from flatmpc.sim import simulate
 from flatmpc.varsampling import alpha_linearization
@@ -164,7 +164,7 @@ def test_speed_linear_alpha_column_is_the_taylor_b2_of_the_cell(paper_scenario, 
     sc = _scenario(paper_scenario, "5@90")
     ctrl = SpeedLinearMPC(paper_trajectory, sc.limits, sc.controller)
     fly(ctrl, sc, paper_trajectory, t_end=1.0)
-    st = ctrl._stages[ctrl.N]
+    st = ctrl.horizon(ctrl.N)
     tab = ctrl.table
     b2 = alpha_linearization(tab.system, tab.x[st.cells], tab.u[st.cells], 1.0, d=tab.wind).B2
     np.testing.assert_allclose(st.B[:, :, 2], b2 * st.h[:, None], rtol=1e-12)

@@ -6,8 +6,6 @@ accepts; a name without a registry entry yet is reported as "not available yet".
 
 from __future__ import annotations
 
-import dataclasses
-import math
 from collections.abc import Callable
 
 from .controller import Controller
@@ -25,48 +23,37 @@ MODE_NAMES = ("tracking", "path", "speed", "speed-linear", "l1")
 
 
 def _tracking(scenario: Scenario, trajectory: Trajectory) -> Controller:
-    """Time-based tracking (8.18); with a finite ``controller.tracking_retime`` its clock
-    is re-initialised by (8.20) whenever the error passes that distance — the path
-    controller's clock under a :class:`~flatmpc.pathfollow.RetimingPolicy` threshold,
-    so both share one capture and one re-timing."""
-    cs = scenario.controller
-    if math.isinf(cs.tracking_retime):
-        from .mpc import TrackingMPC
+    """Time-based tracking (8.18), re-timed by (8.20) past ``controller.tracking_retime``."""
+    from .mpc import make_tracking
 
-        return TrackingMPC(trajectory, scenario.limits, cs)
-    from .pathmpc import PathMPC
-
-    ctrl = PathMPC(trajectory, scenario.limits,
-                   dataclasses.replace(cs, retime_threshold=cs.tracking_retime))
-    ctrl.name = "tracking"
-    return ctrl
+    return make_tracking(scenario, trajectory)
 
 
 def _path(scenario: Scenario, trajectory: Trajectory) -> Controller:
-    from .pathmpc import make_path
+    from .mpc import make_path
 
     return make_path(scenario, trajectory)
 
 
 def _speed(scenario: Scenario, trajectory: Trajectory) -> Controller:
-    from .pathmpc import make_speed
+    from .mpc import make_speed
 
     return make_speed(scenario, trajectory)
 
 
 def _speed_linear(scenario: Scenario, trajectory: Trajectory) -> Controller:
-    from .pathmpc import make_speed_linear
+    from .mpc import make_speed_linear
 
     return make_speed_linear(scenario, trajectory)
 
 
 def _l1(scenario: Scenario, trajectory: Trajectory) -> Controller:
-    from .pathmpc import make_l1
+    from .mpc import make_l1
 
     return make_l1(scenario, trajectory)
 
 
-#: Implemented modes (the path-following ones are :mod:`flatmpc.pathmpc`'s factories,
+#: Implemented modes (the path-following ones are :mod:`flatmpc.mpc`'s factories,
 #: imported on first use so that the command line starts fast).
 MODES: dict[str, ModeFactory] = {
     "tracking": _tracking,

@@ -1,0 +1,233 @@
+"""The one MPC controller: wind → clock → horizon → plan → record.
+
+Every MPC mode (``tracking``, ``path``, ``speed``, ``speed-linear``; :mod:`flatmpc.mpc.modes`)
+is this controller with a clock (:mod:`flatmpc.mpc.clock`) and a plan strategy
+(:mod:`flatmpc.mpc.plans`). One step:
+
+1. **wind**: the estimate of :class:`~flatmpc.wind_estimator.WindEstimator` (or the known
+   wind); the models are rebuilt along the wind-aware reference when it moved
+   (:meth:`~flatmpc.mpc.horizon.Models.update`);
+2. **clock**: the virtual time τ of the step (nominal, or re-timed by (8.20));
+3. **horizon**: the QP of the next horizon length (Remark 8.8 for the α modes);
+4. **plan**: one or more QP solves (:meth:`~flatmpc.mpc.plans.PlanStrategy.plan`);
+5. **record**: the command ``u_0``, :attr:`MPCController.info` and the per-step record.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, Callable
+
+import numpy as np
+
+from ..controller import Controller, StepInfo
+from ..errors import ScenarioError
+from ..limits import Limits
+from ..linearize import WIND_DIM
+from ..scenario import ControllerSettings
+from ..trajectory import Trajectory
+from ..wind import Wind
+from ..wind_estimator import WindEstimator
+from .clock import Clock
+from .horizon import Horizon, Models, Problem
+from .plans import PlanStrategy
+from .qp import LinearMPC, MPCSolution
+from .settings import PathSettings
+
+__all__ = ["MPCController"]
+
+#: Builds the clock of a controller from its models (``clock(controller) -> Clock``).
+ClockFactory = Callable[["MPCController"], Clock]
+
+
+class MPCController(Controller):
+    """An MPC controller of the 3-DOF UAV along a flat reference: a clock and a plan strategy
+    on one shared :class:`~flatmpc.mpc.horizon.Problem`, models and horizons.
+
+    Parameters
+    ----------
+    trajectory : Trajectory
+        Reference (the 3-state, 2-input UAV flat system).
+    limits : Limits, optional
+        Input boxes and rate limits.
+    settings : ControllerSettings, optional
+        Tuning (Te, horizon, stage steps, Q, R, terminal, wind model and reference, timing,
+        cells, discretization, re-timing thresholds, α bounds and weight).
+    path : PathSettings, optional
+        Re-timing window, capture schedule and the α search.
+    clock : callable
+        ``clock(controller) -> Clock``, called once the models exist.
+    plan : type
+        A :class:`~flatmpc.mpc.plans.PlanStrategy` subclass.
+    wind : Wind, optional
+        The wind, when known (e.g. in simulation); default: estimated by a
+        :class:`~flatmpc.wind_estimator.WindEstimator` from the measurements.
+    wind_filter_s : float, optional
+        Time constant of the wind estimator [s]; default ``settings.wind_filter_s``.
+    wind_tol : float
+        Wind change that rebuilds the linearization tables [m/s].
+    osqp_settings : dict, optional
+        Overrides of :data:`~flatmpc.mpc.qp.DEFAULT_OSQP`.
+
+    Attributes
+    ----------
+    problem : Problem
+    models : Models
+    clock : Clock
+    strategy : PlanStrategy
+    wind_estimate : ndarray (2,)
+        Wind used at the last step.
+    last_solution : MPCSolution or None
+    last_reference : (ndarray (n + 1, 3), ndarray (n + 1, 2)) or None
+        The reference of the last step over the horizon (wind-aware, re-timed).
+    info : StepInfo
+        ``tau``, ``tau_c`` (``nan`` unless the step re-timed), ``alpha``, ``cell``,
+        ``solve_s`` (wall time of the whole step: wind, clock, references, models and
+        every QP solve), ``status``, ``horizon`` (stages of the QP).
+    record : dict of str → ndarray
+        Per-step values the simulator stores as extras: ``wind_estimate (2,)``, the
+        reference actually used, ``x_ref_used (3,)`` and ``u_ref_used (2,)``
+        (wind-aware, re-timed), and the clock's (``path_distance_m`` when re-timed).
+    """
+
+    name = "mpc"
+
+    def __init__(self, trajectory: Trajectory, limits: Limits | None = None,
+                 settings: ControllerSettings | None = None, path: PathSettings | None = None,
+                 *, clock: ClockFactory, plan: type[PlanStrategy], wind: Wind | None = None,
+                 wind_filter_s: float | None = None, wind_tol: float = 0.2,
+                 osqp_settings: dict[str, Any] | None = None) -> None:
+        self.trajectory = trajectory
+        self.limits = limits = Limits() if limits is None else limits
+        self.settings = s = ControllerSettings() if settings is None else settings
+        self.path = p = PathSettings() if path is None else path
+        if not isinstance(p, PathSettings):
+            raise ScenarioError(f"path: expected a PathSettings, got {type(p).__name__}")
+        sys_ = trajectory.system
+        if (sys_.n_x, sys_.n_u) != (3, 2):
+            raise ScenarioError(f"trajectory.system: the MPC modes need the 3-state, 2-input UAV "
+                                f"model, got n_x={sys_.n_x}, n_u={sys_.n_u}")
+        self.problem = Problem(sys_, limits, s, alpha_column=p.b2_form if plan.alpha_input else None,
+                               osqp_settings=osqp_settings)
+        self.models = Models(trajectory, self.problem, wind_tol)
+        self.Te = self.problem.Te
+        self.N = self.problem.N
+        self.strategy = plan(self.problem, p)
+        self.horizons: dict[int, Horizon] = {self.N: Horizon(self.problem, self.models, self.N)}
+        self.clock = clock(self)
+        self._known_wind = None if wind is None else wind.vector
+        self._estimator = WindEstimator(s.wind_filter_s if wind_filter_s is None else wind_filter_s)
+        self._zero_w = np.zeros(WIND_DIM)
+        self._u_prev = np.array([limits.u_min[0], 0.0])
+        self._t_prev: float | None = None
+        self.wind_estimate = np.zeros(WIND_DIM)
+        self.last_solution: MPCSolution | None = None
+        self.last_reference: tuple[np.ndarray, np.ndarray] | None = None
+        self.info = StepInfo(tau=trajectory.t0, horizon=self.N)
+        self.record: dict[str, Any] = {}
+
+    # --- parts ----------------------------------------------------------------------------
+    @property
+    def mpc(self) -> LinearMPC:
+        """The QP of the nominal horizon."""
+        return self.horizons[self.N].mpc
+
+    @property
+    def table(self) -> Any:
+        """The linearization table of the first stage's step (:attr:`Models.table`)."""
+        return self.models.table
+
+    @property
+    def tables(self) -> dict[float, Any]:
+        """One linearization table per distinct stage step."""
+        return self.models.tables
+
+    @property
+    def timing(self) -> Any:
+        """The wind-feasible timing (``None`` when the reference keeps its own)."""
+        return self.models.timing
+
+    @property
+    def rebuilds(self) -> int:
+        """Rebuilds of the models for a new wind."""
+        return self.models.rebuilds
+
+    @property
+    def alpha(self) -> float:
+        """Speed factor applied at the last step (1 unless an α mode)."""
+        return self.strategy.alpha
+
+    @property
+    def alpha_bounds(self) -> tuple[float, float]:
+        """Bounds of the speed factor α (``settings.alpha_bounds``)."""
+        return self.problem.alpha_bounds
+
+    @property
+    def u_prev(self) -> np.ndarray:
+        """The last command ``(v_a, Φ)``."""
+        return self._u_prev
+
+    def horizon(self, n: int) -> Horizon:
+        """The :class:`Horizon` of ``n`` stages (set up on first use)."""
+        hz = self.horizons.get(n)
+        if hz is None:
+            hz = self.horizons[n] = Horizon(self.problem, self.models, n)
+        return hz
+
+    # --- Controller interface ------------------------------------------------------------
+    def reset(self, t0: float, y0: np.ndarray, u0: np.ndarray) -> None:
+        """Start a run at ``t0`` from measurement ``y0`` with applied input ``u0``."""
+        y0 = np.asarray(y0, float)
+        self._u_prev = np.clip(np.asarray(u0, float)[:2], self.limits.u_min, self.limits.u_max)
+        self._estimator.reset(y0, self._known_wind)
+        for hz in self.horizons.values():
+            hz.reset()
+        self.strategy.reset()
+        tau = self.clock.reset(float(t0), y0)
+        self._t_prev = float(t0)
+        self.last_solution = None
+        self.info = StepInfo(tau=tau, tau_c=self.clock.tau_c, horizon=self.N)
+
+    def carry_wind(self, estimate: np.ndarray) -> None:
+        """Continue from a wind estimate (a controller taking over mid-flight, e.g. at a
+        replanning switch): call after :meth:`reset`; without it the first step would fly
+        the no-wind reference until the estimator has differenced two measurements."""
+        if self._known_wind is None:
+            self._estimator.continue_from(estimate)
+
+    def _wind(self, t: float, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+        """``(w, w_ref, w_mod, dt)``: the estimate (or the known wind), the winds of the
+        reference and of the prediction model (zero where the settings leave them out),
+        and the time since the previous step; the models follow ``w_ref``."""
+        s = self.settings
+        dt = t - self._t_prev if self._t_prev is not None else 0.0
+        self._t_prev = t
+        w = self._known_wind if self._known_wind is not None else self._estimator.update(y, dt)
+        self.wind_estimate = w
+        w_ref = w if s.wind_reference else self._zero_w
+        w_mod = w if s.wind_model else self._zero_w
+        self.models.update(w_ref)
+        return w, w_ref, w_mod, dt
+
+    def step(self, t: float, y: np.ndarray) -> np.ndarray:
+        """Command ``(v_a, Φ)`` for the measurement ``y = (x, y, Ψ, h, v_a, Φ)`` at ``t``."""
+        t_start = time.perf_counter()
+        w, w_ref, w_mod, dt = self._wind(t, y)
+        clock = self.clock
+        strategy = self.strategy
+        tau = clock.advance(t, y, dt, strategy.alpha)
+        hz = self.horizon(strategy.next_horizon())
+        x = clock.shown_state(y)
+        sol, x_ref, u_ref, alpha = strategy.plan(hz, x, self._u_prev, tau, w_ref, w_mod)
+        strategy.alpha = alpha
+        u = sol.u[0, :2].copy()
+        self._u_prev = u
+        self.last_solution = sol
+        self.last_reference = (x_ref, u_ref)
+        rec = {"wind_estimate": w, "x_ref_used": x_ref[0], "u_ref_used": u_ref[0]}
+        rec.update(clock.record())
+        self.record = rec
+        self.info = StepInfo(tau=tau, tau_c=clock.tau_c, alpha=alpha, cell=int(hz.cells[0]),  # type: ignore[index]
+                             solve_s=time.perf_counter() - t_start, status=sol.status,
+                             horizon=hz.n)
+        return u

@@ -1,0 +1,258 @@
+"""How an MPC step chooses its plan: the plan strategies of the modes.
+
+:class:`FixedSpeed` (``tracking``, ``path``)
+    One QP for the reference at ``τ + t_s``.
+:class:`SpeedSearch` (``speed``, (8.22))
+    The reference of stage s is taken at ``τ_c + α t_s``: the same path flown at α times
+    its (wind-feasible) speed — the flags are re-timed with ``α σ``, so the reference
+    airspeed and bank match the stretched positions. α ∈ ``controller.alpha_bounds`` is
+    chosen each step by a scalar search on the exact cost of (8.22): the QP is solved at
+    ``α_prev − h``, ``α_prev`` and ``α_prev + h`` (warm started), the parabola through the
+    three optimal costs gives a candidate (kept within ``α_prev ± alpha_trust``), which is
+    solved too unless it lies within ``alpha_tol`` of a probe, and the best of the three
+    or four is applied (the search's resolution is ``alpha_tol``; the cost is flat in α
+    near its minimum). The cost compared is the QP's own objective
+    (:meth:`~flatmpc.mpc.qp.LinearMPC.objective`: state, terminal, input and input-rate
+    terms) plus ``N · alpha_weight · (α − 1)²`` — (8.33)'s ``Σ_s ‖α(k+s) − 1‖`` for one α
+    per horizon.
+:class:`SpeedInput` (``speed-linear``, (8.23)–(8.34))
+    α becomes a QP input per stage, ``α_s``, through the variable-sampling model (its
+    column is built by :class:`~flatmpc.mpc.horizon.Horizon`; see :mod:`flatmpc.mpc.modes`).
+
+Adaptive horizon (Remark 8.8, ``controller.adaptive_horizon``)
+    For the α strategies the horizon of the next QP is
+    :func:`~flatmpc.varsampling.adaptive_horizon` of the α of the last solution (the
+    Remark's well-posed reading: the smallest n with ``Σ_{s<n} α_s dt_s ≥ Σ_{s<N_p} dt_s``;
+    stages past ``N_p`` take the last step): in ``speed-linear`` that keeps the time the
+    prediction spans at its nominal value; in ``speed`` it keeps the virtual-time span
+    of the reference, ``n α dt``, at ``N_p dt``. One QP is set up per horizon length, on
+    first use.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, NamedTuple
+
+import numpy as np
+
+from ..errors import ScenarioError
+from ..varsampling import adaptive_horizon
+from .horizon import Horizon, Problem
+from .qp import SOLVED_STATUSES, MPCSolution
+
+__all__ = ["FixedSpeed", "PlanResult", "PlanStrategy", "SpeedInput", "SpeedSearch"]
+
+
+class PlanResult(NamedTuple):
+    """The plan of one step."""
+
+    solution: MPCSolution
+    x_ref: np.ndarray
+    u_ref: np.ndarray
+    alpha: float
+
+
+class PlanStrategy:
+    """Chooses the plan of a step from one or more QP solves (base: α fixed at 1).
+
+    Parameters
+    ----------
+    problem : Problem
+    path : PathSettings
+        The α search's settings and the adaptive horizon's rule.
+    """
+
+    #: The QP has α as an extra input (the problem's ``alpha_column``).
+    alpha_input = False
+    #: Whether α varies (then the horizon may adapt, Remark 8.8).
+    uses_alpha = False
+
+    def __init__(self, problem: Problem, path: Any) -> None:
+        self.problem = problem
+        self.path = path
+        N = problem.N
+        lo, hi = problem.alpha_bounds
+        if problem.settings.adaptive_horizon and self.uses_alpha:
+            self.n_min = max(1, math.floor(N / hi + 1e-9))
+            self.n_max = max(N, math.ceil(N / lo - 1e-9))
+        else:
+            self.n_min = self.n_max = N
+        self.alpha = 1.0
+
+    def reset(self) -> None:
+        """Start a run (α = 1)."""
+        self.alpha = 1.0
+
+    def next_horizon(self) -> int:
+        """Stages of the next QP."""
+        return self.problem.N
+
+    def _adapted(self, alpha: np.ndarray) -> int:
+        """Remark 8.8: horizon covering the nominal span with stage steps ``α_s dt_s``."""
+        p = self.problem
+        hh = p.stage_dts(self.n_max)
+        mean_h = p.span / p.N
+        return adaptive_horizon(alpha[: self.n_max] * hh / mean_h, p.N, n_max=self.n_max,
+                                n_min=self.n_min, rule=self.path.horizon_rule)
+
+    def plan(self, hz: Horizon, x: np.ndarray, u_prev: np.ndarray, tau: float,
+             w_ref: np.ndarray, w_mod: np.ndarray) -> PlanResult:
+        """The plan for the state ``x`` shown to the QP at virtual time ``tau``."""
+        x_ref, u_ref = hz.reference(tau, 1.0, w_ref)
+        sol = hz.solve(x, u_prev, x_ref, u_ref, w_mod)
+        return PlanResult(sol, x_ref, u_ref, 1.0)
+
+
+class FixedSpeed(PlanStrategy):
+    """α = 1: one QP per step (``tracking``, ``path``)."""
+
+
+class SpeedSearch(PlanStrategy):
+    """The ``speed`` mode's scalar search on α (module notes).
+
+    Attributes
+    ----------
+    evaluations : int
+        QP solves of the last step.
+    cost : float
+        Cost of (8.22) (plus the α term) of the applied plan.
+    """
+
+    uses_alpha = True
+
+    def __init__(self, problem: Problem, path: Any) -> None:
+        super().__init__(problem, path)
+        self.evaluations = 0
+        self.cost = math.nan
+        self._last: tuple[Any, ...] | None = None
+
+    def next_horizon(self) -> int:
+        if not self.problem.settings.adaptive_horizon:
+            return self.problem.N
+        return self._adapted(np.full(self.n_max, self.alpha))
+
+    def _cost(self, hz: Horizon, sol: MPCSolution, x_ref: np.ndarray, u_ref: np.ndarray,
+              u_prev: np.ndarray, alpha: float) -> float:
+        w_a = float(self.problem.settings.alpha_weight)
+        return hz.mpc.objective(sol, x_ref, u_ref[:hz.n], u_prev) + hz.n * w_a * (alpha - 1.0) ** 2
+
+    def _evaluate(self, hz: Horizon, x: np.ndarray, u_prev: np.ndarray, tau: float, alpha: float,
+                  w_ref: np.ndarray, w_mod: np.ndarray,
+                  given: tuple[np.ndarray, np.ndarray, np.ndarray | None] | None = None
+                  ) -> tuple[float, PlanResult]:
+        """QP at one α (the cells are selected at the first evaluation of a step);
+        ``given`` = that α's reference and residual (vectorised probes)."""
+        if given is None:
+            x_ref, u_ref = hz.reference(tau, alpha, w_ref)
+            c = None
+        else:
+            x_ref, u_ref, c = given
+        sol = hz.solve(x, u_prev, x_ref, u_ref, w_mod, select=self.evaluations == 0, c=c)
+        self.evaluations += 1
+        res = PlanResult(sol, x_ref, u_ref, alpha)
+        if sol.status not in SOLVED_STATUSES:
+            return math.inf, res
+        return self._cost(hz, sol, x_ref, u_ref, u_prev, alpha), res
+
+    def cost_at(self, alpha: float) -> float:
+        """Cost of (8.22) (plus the α term) at ``alpha`` for the state, virtual time and
+        wind of the last step — one QP solve, for analysis (``J(α)`` curves, tests); it
+        moves the solver's warm start but not the controller's state."""
+        if self._last is None:
+            raise ScenarioError("cost_at: no step taken yet (call step first)")
+        a = float(alpha)
+        if not math.isfinite(a) or a <= 0:
+            raise ScenarioError(f"alpha: expected a finite number > 0, got {alpha!r}")
+        hz, x, u_prev, tau, w_ref, w_mod = self._last
+        n_eval = self.evaluations
+        self.evaluations = 1                       # keep the cells of that step
+        try:
+            return self._evaluate(hz, x, u_prev, tau, a, w_ref, w_mod)[0]
+        finally:
+            self.evaluations = n_eval
+
+    def plan(self, hz: Horizon, x: np.ndarray, u_prev: np.ndarray, tau: float,
+             w_ref: np.ndarray, w_mod: np.ndarray) -> PlanResult:
+        lo, hi = self.problem.alpha_bounds
+        a0 = min(max(self.alpha, lo), hi)
+        self.evaluations = 0
+        self._last = (hz, x.copy(), u_prev.copy(), tau, w_ref.copy(), w_mod.copy())
+        if hi - lo < 1e-12:
+            J, best = self._evaluate(hz, x, u_prev, tau, a0, w_ref, w_mod)
+            self.cost = J
+            return best
+        p = self.path
+        h = min(p.alpha_step, 0.5 * (hi - lo))
+        c = min(max(a0, lo + h), hi - h)               # probes inside the bounds
+        probes = (c, c - h, c + h)                     # c first: warm start from the last step
+        xs, us = hz.models.references(tau, hz.offsets, np.array(probes), w_ref)
+        cs = hz.residual(xs, us, w_mod) if hz.problem.settings.affine == "reference" else None
+        tried: list[tuple[float, float, PlanResult]] = []
+        for i, a in enumerate(probes):
+            J, r = self._evaluate(hz, x, u_prev, tau, a, w_ref, w_mod,
+                                  (xs[i], us[i], None if cs is None else cs[i]))
+            tried.append((J, a, r))
+        J0, Jm, Jp = tried[0][0], tried[1][0], tried[2][0]
+        curv = Jm - 2.0 * J0 + Jp
+        trust = p.alpha_trust
+        if math.isfinite(curv) and curv > 0.0:
+            a_new = c - 0.5 * h * (Jp - Jm) / curv     # vertex of the parabola
+        else:                                          # concave or a failed probe: go downhill
+            a_new = c - trust if Jm < Jp else c + trust
+        a_new = min(max(a_new, a0 - trust, lo), a0 + trust, hi)
+        if min(abs(a_new - a) for _, a, _ in tried) > p.alpha_tol:
+            J, r = self._evaluate(hz, x, u_prev, tau, a_new, w_ref, w_mod)
+            tried.append((J, a_new, r))
+        J, _, best = min(tried, key=lambda v: v[0])
+        self.cost = J
+        return best
+
+
+class SpeedInput(PlanStrategy):
+    """The ``speed-linear`` mode: α as a QP input per stage (variable sampling).
+
+    The reference is sampled on the nominal virtual-time grid; the first stage's α
+    advances the clock by (8.34).
+
+    Attributes
+    ----------
+    alpha_plan : ndarray (n_max,)
+        The α of every stage of the last plan (extended by its last).
+    """
+
+    alpha_input = True
+    uses_alpha = True
+
+    def __init__(self, problem: Problem, path: Any) -> None:
+        super().__init__(problem, path)
+        self.alpha_plan = np.ones(self.n_max)
+        self._u_qp: dict[int, np.ndarray] = {}
+        self._u_prev_qp = np.empty(problem.n_qp_inputs)
+
+    def reset(self) -> None:
+        super().reset()
+        self.alpha_plan[:] = 1.0
+
+    def next_horizon(self) -> int:
+        if not self.problem.settings.adaptive_horizon:
+            return self.problem.N
+        return self._adapted(self.alpha_plan)
+
+    def plan(self, hz: Horizon, x: np.ndarray, u_prev: np.ndarray, tau: float,
+             w_ref: np.ndarray, w_mod: np.ndarray) -> PlanResult:
+        x_ref, u_ref = hz.reference(tau, 1.0, w_ref)
+        n, nu = hz.n, self.problem.n_u
+        uq = self._u_qp.get(n)
+        if uq is None:
+            uq = self._u_qp[n] = np.ones((n, nu + 1))
+        uq[:, :nu] = u_ref[:n]
+        up = self._u_prev_qp
+        up[:nu] = u_prev
+        up[nu] = self.alpha
+        sol = hz.solve(x, u_prev, x_ref, u_ref, w_mod, uq, up)
+        a = sol.u[:, nu]
+        m = min(a.size, self.alpha_plan.size)
+        self.alpha_plan[:m] = a[:m]
+        self.alpha_plan[m:] = a[-1]
+        return PlanResult(sol, x_ref, u_ref, float(a[0]))
