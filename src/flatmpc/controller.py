@@ -8,7 +8,10 @@ one verb, :meth:`Controller.step`, once per control period ``Te``. After each st
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections.abc import Mapping
 from dataclasses import dataclass
+from types import MappingProxyType
+from typing import Any
 
 import numpy as np
 
@@ -59,9 +62,33 @@ class StepInfo:
 
 
 class Controller(ABC):
-    """A feedback law ``u = step(t, y)`` for ``y = (x, y, Ψ, h, v_a, Φ)``."""
+    """A feedback law ``u = step(t, y)`` for ``y = (x, y, Ψ, h, v_a, Φ)``.
+
+    Besides :meth:`reset` and :meth:`step`, a controller declares what else it offers
+    (the simulator and the wrappers read these instead of probing for attributes):
+
+    * :attr:`name` — its label in results;
+    * :attr:`record` — per-step values the simulator stores in ``SimResult.extras``;
+    * :attr:`wind_estimate` — its current wind estimate, ``None`` if it has none, and
+      :meth:`carry_wind` to continue from another controller's estimate;
+    * :attr:`replans` — whether it switches references during a flight (then it has
+      ``trajectory``, ``references``, ``reference_index``, ``time_offset`` and
+      ``switches``, see :class:`~flatmpc.replan.ReplanningController`).
+    """
 
     info: StepInfo
+    #: Label of the controller in results.
+    name: str = "controller"
+    #: Per-step values for ``SimResult.extras`` (name → number or array); none by default.
+    record: Mapping[str, Any] = MappingProxyType({})
+    #: Current wind estimate ``(2,)`` [m/s], or ``None`` for a controller without one.
+    wind_estimate: np.ndarray | None = None
+    #: Whether the controller switches references during a flight.
+    replans: bool = False
+
+    def carry_wind(self, estimate: np.ndarray) -> None:
+        """Continue from a wind estimate (a controller taking over mid-flight); call after
+        :meth:`reset`. The default ignores it (a controller without an estimator)."""
 
     @abstractmethod
     def reset(self, t0: float, y0: np.ndarray, u0: np.ndarray) -> None:

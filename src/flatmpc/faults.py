@@ -26,8 +26,10 @@ import numpy as np
 from .controller import Controller, SolverStatus, StepInfo
 from .errors import ScenarioError, SimulationError
 from .limits import Limits
-from .models.uav3dof import G
+from .linearize import discretize
+from .models.uav3dof import UAV3DOF
 from .plant import OUTPUT_NAMES, Plant
+from .wind_estimator import WindEstimator
 
 __all__ = ["OUTLIER_AIRSPEED", "OUTLIER_JUMP_M", "MeasurementGuard", "SensorFaults"]
 
@@ -147,17 +149,18 @@ class MeasurementGuard(Controller):
     A measurement is rejected when any entry is non-finite, the airspeed is outside
     ``[0.3 v_min, 2 v_max]``, ``|Φ| > 1.5`` rad, or the position moved more than
     ``max_jump_m + 2 v_max Δt`` from the last accepted (or predicted) one. It is then
-    replaced by a prediction: the 3-DOF kinematics (8.35) integrated over ``Δt`` from the
-    last estimate under the last command, with a wind estimated from consecutive
-    accepted measurements. ``info.status`` of that step is
+    replaced by a prediction: the 3-DOF model's own step (8.35) (RK4, at most 0.1 s per
+    step) over ``Δt`` from the last estimate under the last command, with the wind of a
+    :class:`~flatmpc.wind_estimator.WindEstimator` over the accepted measurements. ``info.status`` of that step is
     :attr:`SolverStatus.BAD_MEASUREMENT`.
 
     Parameters
     ----------
     controller : Controller
         The wrapped controller. ``info`` and ``record`` are forwarded (``record`` with
-        an extra ``measurement_rejected`` flag); ``references``, ``trajectory``,
-        ``reference_index``, ``time_offset`` and ``switches`` are forwarded when it has them.
+        an extra ``measurement_rejected`` flag), and so are its declared capabilities
+        (``wind_estimate``, ``carry_wind``, ``replans`` and, for a replanning controller,
+        ``references``, ``trajectory``, ``reference_index``, ``time_offset``, ``switches``).
     limits : Limits
         Airspeed limits used by the range checks.
     max_jump_m : float
@@ -169,8 +172,10 @@ class MeasurementGuard(Controller):
         Measurements rejected since :meth:`reset`.
     """
 
-    _WIND_WINDOW_S = 3.0
-    _FORWARDED = frozenset({"references", "trajectory", "reference_index", "time_offset", "switches"})
+    #: Time constant of the guard's wind estimate [s].
+    WIND_FILTER_S = 3.0
+    #: Longest step of the dead reckoning [s].
+    PREDICT_STEP_S = 0.1
 
     def __init__(self, controller: Controller, limits: Limits, *, max_jump_m: float = 200.0) -> None:
         if not isinstance(controller, Controller):
@@ -183,24 +188,55 @@ class MeasurementGuard(Controller):
         self._inner = controller
         self.limits = limits
         self.max_jump_m = float(max_jump_m)
-        self.name = f"{getattr(controller, 'name', type(controller).__name__)}+guard"
+        self.name = f"{controller.name}+guard"
         self.rejected = 0
         self._bad = False
         self._info = StepInfo()
         self._y: np.ndarray | None = None
         self._t = 0.0
         self._u = np.zeros(2)
-        self._wind = np.zeros(2)
-        self._air = np.zeros(2)      # air-relative displacement integrated since reset [m]
-        self._window: deque[tuple[float, float, float, float, float]] = deque()
+        self._wind = WindEstimator(self.WIND_FILTER_S)
+        self._t_ok = 0.0             # time of the last accepted measurement [s]
+        self._model = UAV3DOF()
 
-    def __getattr__(self, name: str) -> Any:
-        # only for the optional attributes the simulator probes; never recurse when
-        # _inner is not set yet (copy / unpickling)
-        inner = self.__dict__.get("_inner")
-        if inner is not None and name in MeasurementGuard._FORWARDED:
-            return getattr(inner, name)
-        raise AttributeError(f"{type(self).__name__!s} has no attribute {name!r}")
+    # --- the wrapped controller's declared capabilities ---------------------------------
+    @property  # type: ignore[override]
+    def replans(self) -> bool:
+        """Whether the wrapped controller switches references."""
+        return self._inner.replans
+
+    @property  # type: ignore[override]
+    def wind_estimate(self) -> np.ndarray | None:
+        """The wrapped controller's wind estimate."""
+        return self._inner.wind_estimate
+
+    def carry_wind(self, estimate: np.ndarray) -> None:
+        self._inner.carry_wind(estimate)
+
+    @property
+    def references(self) -> Any:
+        """The replanning controller's references (``replans`` only)."""
+        return self._inner.references  # type: ignore[attr-defined]
+
+    @property
+    def trajectory(self) -> Any:
+        """The replanning controller's current reference (``replans`` only)."""
+        return self._inner.trajectory  # type: ignore[attr-defined]
+
+    @property
+    def reference_index(self) -> int:
+        """Index of the reference flown at the last step (``replans`` only)."""
+        return self._inner.reference_index  # type: ignore[attr-defined]
+
+    @property
+    def time_offset(self) -> float:
+        """Absolute time of the current reference's start (``replans`` only)."""
+        return self._inner.time_offset  # type: ignore[attr-defined]
+
+    @property
+    def switches(self) -> Any:
+        """The replanning controller's switches (``replans`` only)."""
+        return self._inner.switches  # type: ignore[attr-defined]
 
     @property
     def controller(self) -> Controller:
@@ -216,7 +252,7 @@ class MeasurementGuard(Controller):
     def record(self) -> dict[str, Any]:
         """The wrapped controller's per-step record plus ``measurement_rejected`` (0/1) and
         ``y_used`` (6,), the measurement passed on (the prediction on a rejected step)."""
-        r = dict(getattr(self._inner, "record", None) or {})
+        r = dict(self._inner.record)
         r["measurement_rejected"] = float(self._bad)
         r["y_used"] = self._y.copy() if self._y is not None else np.full(_N_Y, np.nan)
         return r
@@ -239,39 +275,18 @@ class MeasurementGuard(Controller):
         return ""
 
     def _predict(self, dt: float) -> np.ndarray:
-        """Dead reckoning of the last estimate over ``dt`` under the last command (RK4)."""
+        """Dead reckoning of the last estimate over ``dt`` under the last command: the
+        model's own RK4 step, at most :data:`PREDICT_STEP_S` at a time."""
         y = np.array(self._y, float, copy=True)
-        va = max(float(self._u[0]), 1e-3)
-        phi = float(self._u[1])
-        wx, wy = self._wind
-
-        def f(s: np.ndarray) -> np.ndarray:
-            return np.array([va * math.cos(s[2]) + wx, va * math.sin(s[2]) + wy, G * math.tan(phi) / va])
-
-        s = y[:3]
-        n = max(1, math.ceil(dt / 0.1))
-        h = dt / n
+        u = np.array([max(float(self._u[0]), 1e-3), float(self._u[1])])
+        w = self._wind.estimate
+        n = max(1, math.ceil(dt / self.PREDICT_STEP_S))
+        x = y[:3]
         for _ in range(n):
-            k1 = f(s)
-            k2 = f(s + 0.5 * h * k1)
-            k3 = f(s + 0.5 * h * k2)
-            k4 = f(s + h * k3)
-            s = s + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
-        y[:3] = s
-        y[4], y[5] = va, phi
+            x = discretize(self._model, x, u, dt / n, "rk4", w)
+        y[:3] = x
+        y[4], y[5] = u
         return y
-
-    def _update_wind(self, t: float, y: np.ndarray) -> None:
-        """Wind = (ground − air-relative displacement) / time over the last ``_WIND_WINDOW_S``."""
-        w = self._window
-        w.append((t, float(y[0]), float(y[1]), float(self._air[0]), float(self._air[1])))
-        while len(w) > 2 and t - w[1][0] >= self._WIND_WINDOW_S:
-            w.popleft()
-        t0, x0, y0, ax0, ay0 = w[0]
-        span = t - t0
-        if span >= 0.5:
-            self._wind = np.array([(y[0] - x0 - (self._air[0] - ax0)) / span,
-                                   (y[1] - y0 - (self._air[1] - ay0)) / span])
 
     def reset(self, t0: float, y0: np.ndarray, u0: np.ndarray) -> None:
         y0 = np.asarray(y0, float)
@@ -282,9 +297,8 @@ class MeasurementGuard(Controller):
         self._y = y0.copy()
         self._t = float(t0)
         self._u = np.asarray(u0, float)[:2].copy()
-        self._wind = np.zeros(2)
-        self._air = np.zeros(2)
-        self._window = deque([(float(t0), float(y0[0]), float(y0[1]), 0.0, 0.0)])
+        self._wind.reset(y0)
+        self._t_ok = float(t0)
         self.rejected = 0
         self._bad = False
         self._inner.reset(t0, y0, u0)
@@ -298,11 +312,9 @@ class MeasurementGuard(Controller):
             y_use = self._predict(dt) if dt > 0 else np.array(self._y, float, copy=True)
         else:
             y_use = y
-        if dt > 0 and self._y is not None:
-            psi = 0.5 * (y_use[2] + self._y[2])
-            self._air += self._u[0] * dt * np.array([math.cos(psi), math.sin(psi)])
         if not why:
-            self._update_wind(float(t), y_use)
+            self._wind.update(y_use, float(t) - self._t_ok)
+            self._t_ok = float(t)
         self._bad = bool(why)
         u = np.asarray(self._inner.step(t, y_use), float)
         if self._bad:

@@ -38,9 +38,10 @@ limit cycle (observed: ±0.3 rad, ~100 m, after a capture from 450 m). So the pe
 scheduled on the distance to the path, ``T = max(period, 2π (d / (m g Φ̇_max))^{1/3})``
 with ``m = jerk_margin`` (0 turns this off); near the path it is the nominal period.
 
-The ground velocity is the measured air velocity ``v_a (cos Ψ, sin Ψ)`` plus a wind
-estimate, low-pass filtered (time constant ``wind_tau``) from successive positions
-(``Δp / Δt −`` the mean air velocity over the step), or the known wind if given. Past the
+The ground velocity is the measured air velocity ``v_a (cos Ψ, sin Ψ)`` plus the wind
+estimate of every controller (:class:`~flatmpc.wind_estimator.WindEstimator`, time
+constant ``wind_tau``: ``Δp / Δt −`` the mean air velocity over the step, low-passed), or
+the known wind if given. Past the
 end of the reference the path is continued along its final tangent.
 """
 
@@ -59,6 +60,7 @@ from .models.uav3dof import G
 from .pathfollow import ClosestPoint
 from .trajectory import Trajectory
 from .wind import Wind
+from .wind_estimator import WindEstimator
 
 __all__ = ["L1Settings", "L1Guidance"]
 
@@ -200,7 +202,7 @@ class L1Guidance(Controller):
         The L1 reference point of the last step [m].
     record : dict
         Per-step values for the simulator's ``SimResult.extras``: ``"l1_m"`` (L1
-        distance [m]), ``"eta"`` [rad], ``"wind"`` (estimate, (2,) [m/s]).
+        distance [m]), ``"eta"`` [rad], ``"wind_estimate"`` ((2,) [m/s]).
     """
 
     def __init__(self, trajectory: Trajectory, limits: Limits = Limits(), Te: float = 0.01,
@@ -238,8 +240,8 @@ class L1Guidance(Controller):
         self.record: dict[str, object] = {}
         self._tau = trajectory.t0
         self._u = np.array([self.airspeed_cmd, 0.0])
-        self._prev: tuple[float, float, float, float, float] | None = None
-        self._wind_init = settings.wind is not None
+        self._estimator = WindEstimator(settings.wind_tau)
+        self._t_prev: float | None = None
 
     # ------------------------------------------------------------------ Controller API
     def reset(self, t0: float, y0: np.ndarray, u0: np.ndarray) -> None:
@@ -253,11 +255,10 @@ class L1Guidance(Controller):
             raise ScenarioError(f"u0: expected 2 finite numbers (v_a, phi), got {u0!r}")
         self._tau = self.closest.reset(y0[:2])
         self._u = u0.copy()
-        self._prev = (float(t0), float(y0[0]), float(y0[1]), float(y0[2]), float(y0[4])) \
-            if np.all(np.isfinite(y0)) else None
+        self._t_prev = float(t0) if np.all(np.isfinite(y0)) else None
         if self.settings.wind is None:
+            self._estimator.reset(y0)
             self.wind_estimate = np.zeros(2)
-            self._wind_init = False
         self.info = StepInfo(tau=self._tau, tau_c=self._tau, status=SolverStatus.NO_SOLVER)
 
     def step(self, t: float, y: np.ndarray) -> np.ndarray:
@@ -272,7 +273,11 @@ class L1Guidance(Controller):
                                  status=SolverStatus.BAD_MEASUREMENT)
             return self._u.copy()
         c, s = math.cos(psi), math.sin(psi)
-        self._update_wind(float(t), px, py, psi, va)
+        if self.settings.wind is None:
+            # differenced against the last accepted measurement (a rejected one is skipped)
+            dt = 0.0 if self._t_prev is None else float(t) - self._t_prev
+            self.wind_estimate = self._estimator.update(y, dt)
+        self._t_prev = float(t)
         wx, wy = float(self.wind_estimate[0]), float(self.wind_estimate[1])
         vgx, vgy = va * c + wx, va * s + wy
         vg = max(math.hypot(vgx, vgy), 1.0)
@@ -329,32 +334,13 @@ class L1Guidance(Controller):
 
         self.l1_distance, self.eta = l1, eta
         self.reference_point = np.array([rx, ry])
-        self.record = {"l1_m": l1, "eta": eta, "wind": self.wind_estimate}
+        self.record = {"l1_m": l1, "eta": eta, "wind_estimate": self.wind_estimate}
         self.info = StepInfo(tau=tau, tau_c=tau, alpha=1.0, cell=-1,
                              solve_s=time.perf_counter() - t_start,
                              status=SolverStatus.NO_SOLVER, horizon=0)
         return self._u.copy()
 
     # ------------------------------------------------------------------ internals
-    def _update_wind(self, t: float, px: float, py: float, psi: float, va: float) -> None:
-        prev = self._prev
-        self._prev = (t, px, py, psi, va)
-        if self.settings.wind is not None or prev is None:
-            return
-        dt = t - prev[0]
-        if not dt > 0.0:
-            return
-        # mean air velocity over the interval (trapezoid on heading and airspeed)
-        ax = 0.5 * (prev[4] * math.cos(prev[3]) + va * math.cos(psi))
-        ay = 0.5 * (prev[4] * math.sin(prev[3]) + va * math.sin(psi))
-        mx, my = (px - prev[1]) / dt - ax, (py - prev[2]) / dt - ay
-        if not self._wind_init:
-            self.wind_estimate = np.array([mx, my])
-            self._wind_init = True
-            return
-        k = dt / (self.settings.wind_tau + dt)
-        self.wind_estimate = self.wind_estimate + k * (np.array([mx, my]) - self.wind_estimate)
-
     def _jet(self, tau: float) -> list[list[float]]:
         return self.closest.jet(tau).tolist()
 

@@ -58,6 +58,7 @@ __all__ = [
     "dare_batch",
     "discrete_jacobians",
     "discretize",
+    "uav_flat_maps",
     "wind_jacobian",
 ]
 
@@ -68,6 +69,7 @@ METHODS = ("euler", "rk4")
 WIND_DIM = 2
 
 _TWO_PI = 2.0 * np.pi
+_INV_TWO_PI = 1.0 / _TWO_PI
 _FD_STEP_D = 1e-4   # m/s, wind finite-difference step (f is affine in d for the UAV)
 _LOCAL_K = 8        # neighbours tried before the KD-tree in LinearizationTable.select_one
 
@@ -320,6 +322,29 @@ def dare_batch(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray,
 
 
 # --------------------------------------------------------------------------- references
+def uav_flat_maps(px: np.ndarray, py: np.ndarray, vx: np.ndarray, vy: np.ndarray,
+                  ax: np.ndarray, ay: np.ndarray, psi_branch: np.ndarray,
+                  g: float) -> tuple[np.ndarray, np.ndarray]:
+    """The 3-DOF UAV's flat maps (8.36)–(8.37) in closed form, air-relative.
+
+    ``x = (p, atan2(v_y, v_x))``, ``u = (|v|, atan((a_y v_x − v_y a_x) / (g |v|)))`` for the
+    air-relative velocity ``v = ż − w`` and the acceleration ``a = z̈`` (a steady wind
+    does not change it), the heading moved by ``2πk`` to the branch nearest
+    ``psi_branch``. All arguments ``(m,)``; returns ``x (m, 3)``, ``u (m, 2)``.
+    """
+    m = vx.shape[0]
+    x = np.empty((m, 3))
+    u = np.empty((m, 2))
+    x[:, 0] = px
+    x[:, 1] = py
+    psi = np.arctan2(vy, vx)
+    x[:, 2] = psi + _TWO_PI * np.round((psi_branch - psi) * _INV_TWO_PI)
+    v = np.hypot(vx, vy)
+    u[:, 0] = v
+    u[:, 1] = np.arctan((ay * vx - vy * ax) / (g * v))
+    return x, u
+
+
 def air_relative_reference(system: FlatSystem, flags: np.ndarray, wind: np.ndarray | None,
                            psi_branch: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Reference state and input from flat flags, with the wind-aware maps.
@@ -348,17 +373,8 @@ def air_relative_reference(system: FlatSystem, flags: np.ndarray, wind: np.ndarr
         zd, zdd = fl[1], fl[2]
         vx = zd[:, 0] - wind[0] if has_wind else zd[:, 0]       # type: ignore[index]
         vy = zd[:, 1] - wind[1] if has_wind else zd[:, 1]       # type: ignore[index]
-        m = vx.shape[0]
-        x = np.empty((m, 3))
-        u = np.empty((m, 2))
-        x[:, 0] = fl[0][:, 0]
-        x[:, 1] = fl[0][:, 1]
-        psi = np.arctan2(vy, vx)
-        x[:, 2] = psi + _TWO_PI * np.round((psi_branch[:, 2] - psi) / _TWO_PI)
-        v = np.hypot(vx, vy)
-        u[:, 0] = v
-        u[:, 1] = np.arctan((zdd[:, 1] * vx - vy * zdd[:, 0]) / (system.g * v))  # type: ignore[attr-defined]
-        return x, u
+        return uav_flat_maps(fl[0][:, 0], fl[0][:, 1], vx, vy, zdd[:, 0], zdd[:, 1],
+                             psi_branch[:, 2], system.g)  # type: ignore[attr-defined]
     if has_wind:
         if system.n_z != WIND_DIM:
             raise ScenarioError(

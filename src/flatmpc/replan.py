@@ -21,8 +21,9 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -107,6 +108,9 @@ class ReplanningController(Controller):
         Every replanning attempt.
     """
 
+    #: It switches references during a flight (:class:`~flatmpc.controller.Controller`).
+    replans = True
+
     def __init__(self, scenario: Scenario, trajectory: Trajectory,
                  factory: Callable[[Scenario, Trajectory], Controller],
                  events: Sequence | None = None, moving_target: MovingTarget | None = None,
@@ -123,6 +127,12 @@ class ReplanningController(Controller):
         self.references: list[tuple[float, Trajectory]] = [(-math.inf, trajectory)]
         self.records: list[ReplanRecord] = []
         self.info = StepInfo()
+        self.name = f"{self.inner.name}+replan"
+
+    @property
+    def wind_estimate(self) -> np.ndarray | None:  # type: ignore[override]
+        """The current controller's wind estimate."""
+        return self.inner.wind_estimate
 
     @property
     def trajectory(self) -> Trajectory:
@@ -187,16 +197,15 @@ class ReplanningController(Controller):
         if tau_pred + 1e-9 < tau_s:
             return
         self._pending = None
-        w_prev = getattr(self.inner, "wind_estimate", None)
+        w_prev = self.inner.wind_estimate
         self.inner = self.factory(self.scenario, new)
         lead = max(0.0, tau_pred - tau_s)       # < one step: where on the new reference we are
         self._offset = t - lead
         # reset at exactly the local time the next call to step passes (t − offset, not
         # lead: the two differ by rounding, and a 1e-15 s step is not a measurement period)
         self.inner.reset(t - self._offset, y, self._u_last)
-        carry = getattr(self.inner, "carry_wind", None)
-        if carry is not None and w_prev is not None:
-            carry(w_prev)                       # the wind does not change at a switch
+        if w_prev is not None:
+            self.inner.carry_wind(w_prev)       # the wind does not change at a switch
         self.references.append((t, new))
         r = self.records[k]
         self.records[k] = ReplanRecord(r.t, r.kind, r.ok, r.reason, r.plan_s, r.tau_switch, t)
@@ -215,10 +224,10 @@ class ReplanningController(Controller):
         """Absolute time of the current reference's ``t0`` [s]."""
         return self._offset
 
-    @property
-    def record(self) -> dict | None:
+    @property  # type: ignore[override]
+    def record(self) -> Mapping[str, Any]:
         """The wrapped controller's per-step record (for ``SimResult.extras``)."""
-        return getattr(self.inner, "record", None)
+        return self.inner.record
 
     @property
     def switches(self) -> list[tuple[float, Trajectory, float]]:

@@ -146,8 +146,8 @@ def simulate(trajectory: Trajectory, controller: Controller, plant: Plant, Te: f
     trajectory : Trajectory
         Reference (its start, heading and airspeed place the plant by default).
     controller : Controller
-        Reset here with the first measurement and ``u0 = (airspeed, 0)``. If it has a
-        dict attribute ``record`` (name → array), its values are stored per step in
+        Reset here with the first measurement and ``u0 = (airspeed, 0)``. Its ``record``
+        (name → array; see :class:`~flatmpc.controller.Controller`) is stored per step in
         ``SimResult.extras``.
     plant : Plant
         Reset here.
@@ -192,9 +192,9 @@ def simulate(trajectory: Trajectory, controller: Controller, plant: Plant, Te: f
     if not (np.isfinite(psi0) and np.isfinite(va0) and va0 > 0):
         raise ScenarioError(f"heading, airspeed: expected finite values (airspeed > 0), got {psi0}, {va0}")
     plant.reset(p, psi0, va0)
-    # a replanning controller (attribute ``references``) may lengthen the flight: its
+    # a replanning controller (``controller.replans``) may lengthen the flight: its
     # current reference's end then sets the stop, and the buffers grow as needed
-    replanning = hasattr(controller, "references")
+    replanning = bool(controller.replans)
     n_max = int(np.floor((t_end - t0) / Te + 1e-9)) + 1
     if replanning:
         n_max *= 2
@@ -236,7 +236,7 @@ def simulate(trajectory: Trajectory, controller: Controller, plant: Plant, Te: f
         CELL[i] = info.cell
         SOLVE[i] = info.solve_s
         STATUS[i] = info.status
-        r = getattr(controller, "record", None)
+        r = controller.record
         if r:
             for k, v in r.items():
                 a = rec.get(k)
@@ -265,7 +265,7 @@ def simulate(trajectory: Trajectory, controller: Controller, plant: Plant, Te: f
     else:
         xr, ur = trajectory.state_input(tau)
     m = {"plant": getattr(plant, "name", type(plant).__name__),
-         "controller": getattr(controller, "name", type(controller).__name__),
+         "controller": controller.name,
          "t0": t0, "tf": tf, "t_end": t_end}
     if replanning:
         m["tf"] = controller.trajectory.tf

@@ -12,15 +12,11 @@ import numpy as np
 
 from ..errors import ScenarioError
 from ..limits import Limits
-from ..linearize import WIND_DIM, _plain_uav, air_relative_reference
+from ..linearize import WIND_DIM, _plain_uav, air_relative_reference, uav_flat_maps
 from ..scenario import ControllerSettings
 from ..trajectory import Trajectory
 
 __all__ = ["ReferenceSampler", "WindTiming", "controller_sampler", "retime_flags"]
-
-_TWO_PI = 2.0 * np.pi
-_INV_TWO_PI = 1.0 / _TWO_PI
-
 
 class ReferenceSampler:
     """Flat flags of a trajectory tabulated on a uniform grid, for fast reference look-ups.
@@ -131,17 +127,8 @@ class ReferenceSampler:
         if wind is not None:
             vx = vx - wind[0]
             vy = vy - wind[1]
-        m = t.shape[0]
-        x = np.empty((m, 3))
-        u = np.empty((m, 2))
-        x[:, :2] = a[:, :2]
-        psi = np.arctan2(vy, vx)
         ib = np.minimum(i + (w[:, 0] >= 0.5), self.n - 1)
-        x[:, 2] = psi + _TWO_PI * np.round((self._psi[ib] - psi) * _INV_TWO_PI)
-        v = np.hypot(vx, vy)
-        u[:, 0] = v
-        u[:, 1] = np.arctan((ay * vx - vy * ax) / (self._g * v))
-        return x, u
+        return uav_flat_maps(a[:, 0], a[:, 1], vx, vy, ax, ay, self._psi[ib], self._g)
 
 
 def retime_flags(flags: np.ndarray, rate: np.ndarray, rate_slope: np.ndarray | None) -> np.ndarray:
