@@ -165,7 +165,7 @@ def test_speed_linear_alpha_column_is_the_taylor_b2_of_the_cell(paper_scenario, 
     ctrl = SpeedLinearMPC(paper_trajectory, sc.limits, sc.controller)
     fly(ctrl, sc, paper_trajectory, t_end=1.0)
     st = ctrl.horizon(ctrl.N)
-    tab = ctrl.table
+    tab = ctrl.models.table
     b2 = alpha_linearization(tab.system, tab.x[st.cells], tab.u[st.cells], 1.0, d=tab.wind).B2
     np.testing.assert_allclose(st.B[:, :, 2], b2 * st.h[:, None], rtol=1e-12)
     # ∂f_d/∂α stretches the step along the velocity: dt · f, independent of the 2π branch
@@ -184,13 +184,13 @@ def test_speed_search_finds_the_minimum_of_the_cost(paper_scenario, paper_trajec
     sc = _scenario(paper_scenario, "8@225")
     ctrl = SpeedMPC(paper_trajectory, sc.limits, sc.controller)
     res, _ = fly(ctrl, sc, paper_trajectory, t_end=12.0)
-    a_star, j_star = float(res.alpha[-1]), ctrl.cost
-    assert ctrl.evaluations in (3, 4)
-    assert ctrl.cost_at(a_star) == pytest.approx(j_star, rel=1e-3, abs=1e-3)
-    lo = max(a_star - ctrl.path.alpha_trust, ctrl.alpha_bounds[0])
-    hi = min(a_star + ctrl.path.alpha_trust, ctrl.alpha_bounds[1])
+    a_star, j_star = float(res.alpha[-1]), ctrl.strategy.cost
+    assert ctrl.strategy.evaluations in (3, 4)
+    assert ctrl.strategy.cost_at(a_star) == pytest.approx(j_star, rel=1e-3, abs=1e-3)
+    lo = max(a_star - ctrl.path.alpha_trust, ctrl.problem.alpha_bounds[0])
+    hi = min(a_star + ctrl.path.alpha_trust, ctrl.problem.alpha_bounds[1])
     grid = np.linspace(lo, hi, 9)
-    costs = np.array([ctrl.cost_at(a) for a in grid])
+    costs = np.array([ctrl.strategy.cost_at(a) for a in grid])
     assert j_star <= costs.min() * (1 + 1e-3) + 1e-3
 
 
@@ -241,10 +241,10 @@ def test_far_start_joins_at_the_closest_point_and_caps_the_error(paper_scenario,
     x_ref, _ = ctrl.last_reference
     d_last = res.extras["path_distance_m"][-1]
     seen = np.hypot(*(sol.x[0, :2] - x_ref[0, :2]))
-    assert seen == pytest.approx(ctrl.capture_offset(d_last))
+    assert seen == pytest.approx(ctrl.clock.capture_offset(d_last))
     p = ctrl.path
     assert p.capture_distance <= seen <= p.capture_max < d_last
-    assert ctrl.capture_offset(10.0) == 10.0 and ctrl.capture_offset(1e4) == p.capture_max
+    assert ctrl.clock.capture_offset(10.0) == 10.0 and ctrl.clock.capture_offset(1e4) == p.capture_max
     # τ does not race along the path while far away; the distance decreases
     dist = res.extras["path_distance_m"]
     assert np.diff(res.tau).max() <= ctrl.path.max_advance * sc.controller.Te + TOL_TAU

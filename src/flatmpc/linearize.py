@@ -45,7 +45,7 @@ from scipy.spatial import cKDTree
 
 from .errors import ScenarioError, SolverError
 from .flat import FlatSystem
-from .models.uav3dof import UAV3DOF
+from .models.uav3dof import closed_form_step, is_builtin_uav, wind_flat_maps
 from .trajectory import Trajectory
 
 __all__ = [
@@ -58,7 +58,6 @@ __all__ = [
     "dare_batch",
     "discrete_jacobians",
     "discretize",
-    "uav_flat_maps",
     "wind_jacobian",
 ]
 
@@ -68,62 +67,8 @@ METHODS = ("euler", "rk4")
 #: Dimension of the wind vector ``d = (d_x, d_y)`` passed to ``FlatSystem.dynamics``.
 WIND_DIM = 2
 
-_TWO_PI = 2.0 * np.pi
-_INV_TWO_PI = 1.0 / _TWO_PI
 _FD_STEP_D = 1e-4   # m/s, wind finite-difference step (f is affine in d for the UAV)
 _LOCAL_K = 8        # neighbours tried before the KD-tree in LinearizationTable.select_one
-
-
-def _plain_uav(system: FlatSystem) -> bool:
-    """True for the built-in UAV with its own dynamics and maps (closed-form fast paths)."""
-    t = type(system)
-    return (isinstance(system, UAV3DOF) and t.dynamics is UAV3DOF.dynamics
-            and t.state is UAV3DOF.state and t.input is UAV3DOF.input)
-
-
-def _uav_step(system: UAV3DOF, x: np.ndarray, u: np.ndarray, dt: float, method: str,
-              d: np.ndarray | None, u_end: np.ndarray | None = None) -> np.ndarray:
-    """``f^d`` of (8.35) in closed form.
-
-    With the input held (``u_end`` None), ``Ψ`` grows linearly, so RK4's four stages reduce
-    to Simpson's rule on the heading (identical to the generic RK4). With ``u_end`` the
-    input is interpolated linearly from ``u`` to ``u_end`` over the step (RK4's stages at
-    ``u``, the midpoint and ``u_end``; Euler ignores ``u_end``).
-    """
-    va = u[..., 0]
-    psi = x[..., 2]
-    r = system.g * np.tan(u[..., 1]) / va
-    out = np.empty(np.broadcast_shapes(x.shape, u.shape[:-1] + (3,)))
-    if method == "euler":
-        out[..., 0] = x[..., 0] + dt * va * np.cos(psi)
-        out[..., 1] = x[..., 1] + dt * va * np.sin(psi)
-        out[..., 2] = psi + dt * r
-    elif u_end is None:
-        pm = psi + 0.5 * dt * r
-        pe = psi + dt * r
-        k = dt / 6.0 * va
-        out[..., 0] = x[..., 0] + k * (np.cos(psi) + 4.0 * np.cos(pm) + np.cos(pe))
-        out[..., 1] = x[..., 1] + k * (np.sin(psi) + 4.0 * np.sin(pm) + np.sin(pe))
-        out[..., 2] = psi + dt * r
-    else:
-        # generic RK4 with u(t) linear: ψ̇ depends on u only, so k2 = k3 for the heading
-        vm = 0.5 * (va + u_end[..., 0])
-        rm = system.g * np.tan(0.5 * (u[..., 1] + u_end[..., 1])) / vm
-        v1 = u_end[..., 0]
-        r1 = system.g * np.tan(u_end[..., 1]) / v1
-        p2 = psi + 0.5 * dt * r
-        p3 = psi + 0.5 * dt * rm
-        p4 = psi + dt * rm
-        k = dt / 6.0
-        out[..., 0] = x[..., 0] + k * (va * np.cos(psi) + 2.0 * vm * (np.cos(p2) + np.cos(p3))
-                                       + v1 * np.cos(p4))
-        out[..., 1] = x[..., 1] + k * (va * np.sin(psi) + 2.0 * vm * (np.sin(p2) + np.sin(p3))
-                                       + v1 * np.sin(p4))
-        out[..., 2] = psi + k * (r + 4.0 * rm + r1)
-    if d is not None:
-        out[..., 0] += dt * d[0]
-        out[..., 1] += dt * d[1]
-    return out
 
 
 def _check_method(method: str) -> None:
@@ -175,8 +120,8 @@ def discretize(system: FlatSystem, x: np.ndarray, u: np.ndarray, dt: float,
         u_end = np.asarray(u_end, float)
         if u_end.shape != u.shape:
             raise ScenarioError(f"u_end: expected the shape of u {u.shape}, got {u_end.shape}")
-    if _plain_uav(system):
-        return _uav_step(system, x, u, dt, method, d, u_end)  # type: ignore[arg-type]
+    if is_builtin_uav(system):
+        return closed_form_step(system, x, u, dt, method, d, u_end)  # type: ignore[arg-type]
     f = system.dynamics
     if method == "euler":
         return x + dt * f(x, u, d)
@@ -322,29 +267,6 @@ def dare_batch(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray,
 
 
 # --------------------------------------------------------------------------- references
-def uav_flat_maps(px: np.ndarray, py: np.ndarray, vx: np.ndarray, vy: np.ndarray,
-                  ax: np.ndarray, ay: np.ndarray, psi_branch: np.ndarray,
-                  g: float) -> tuple[np.ndarray, np.ndarray]:
-    """The 3-DOF UAV's flat maps (8.36)–(8.37) in closed form, air-relative.
-
-    ``x = (p, atan2(v_y, v_x))``, ``u = (|v|, atan((a_y v_x − v_y a_x) / (g |v|)))`` for the
-    air-relative velocity ``v = ż − w`` and the acceleration ``a = z̈`` (a steady wind
-    does not change it), the heading moved by ``2πk`` to the branch nearest
-    ``psi_branch``. All arguments ``(m,)``; returns ``x (m, 3)``, ``u (m, 2)``.
-    """
-    m = vx.shape[0]
-    x = np.empty((m, 3))
-    u = np.empty((m, 2))
-    x[:, 0] = px
-    x[:, 1] = py
-    psi = np.arctan2(vy, vx)
-    x[:, 2] = psi + _TWO_PI * np.round((psi_branch - psi) * _INV_TWO_PI)
-    v = np.hypot(vx, vy)
-    u[:, 0] = v
-    u[:, 1] = np.arctan((ay * vx - vy * ax) / (g * v))
-    return x, u
-
-
 def air_relative_reference(system: FlatSystem, flags: np.ndarray, wind: np.ndarray | None,
                            psi_branch: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Reference state and input from flat flags, with the wind-aware maps.
@@ -368,12 +290,12 @@ def air_relative_reference(system: FlatSystem, flags: np.ndarray, wind: np.ndarr
     """
     fl = flags[: system.q + 1]
     has_wind = wind is not None and bool(np.any(np.asarray(wind) != 0.0))
-    if psi_branch is not None and _plain_uav(system):
+    if psi_branch is not None and is_builtin_uav(system):
         # closed form of (8.36)–(8.37) with ż − w, heading pinned to the given branch
         zd, zdd = fl[1], fl[2]
         vx = zd[:, 0] - wind[0] if has_wind else zd[:, 0]       # type: ignore[index]
         vy = zd[:, 1] - wind[1] if has_wind else zd[:, 1]       # type: ignore[index]
-        return uav_flat_maps(fl[0][:, 0], fl[0][:, 1], vx, vy, zdd[:, 0], zdd[:, 1],
+        return wind_flat_maps(fl[0][:, 0], fl[0][:, 1], vx, vy, zdd[:, 0], zdd[:, 1],
                              psi_branch[:, 2], system.g)  # type: ignore[attr-defined]
     if has_wind:
         if system.n_z != WIND_DIM:

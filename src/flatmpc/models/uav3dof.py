@@ -18,10 +18,12 @@ import numpy as np
 
 from ..flat import FlatSystem
 
-__all__ = ["UAV3DOF", "G"]
+__all__ = ["UAV3DOF", "G", "closed_form_step", "is_builtin_uav", "wind_flat_maps"]
 
 #: Gravitational acceleration [m/s²].
 G = 9.81
+_TWO_PI = 2.0 * np.pi
+_INV_TWO_PI = 1.0 / _TWO_PI
 
 
 class UAV3DOF(FlatSystem):
@@ -109,3 +111,78 @@ class UAV3DOF(FlatSystem):
         fu[:, 2, 0] = -self.g * np.tan(phi) / va**2
         fu[:, 2, 1] = self.g / (va * np.cos(phi) ** 2)
         return fx, fu
+
+
+def is_builtin_uav(system: object) -> bool:
+    """True for the built-in UAV with its own dynamics and maps (closed-form fast paths)."""
+    t = type(system)
+    return (isinstance(system, UAV3DOF) and t.dynamics is UAV3DOF.dynamics
+            and t.state is UAV3DOF.state and t.input is UAV3DOF.input)
+
+
+def closed_form_step(system: UAV3DOF, x: np.ndarray, u: np.ndarray, dt: float, method: str,
+              d: np.ndarray | None, u_end: np.ndarray | None = None) -> np.ndarray:
+    """``f^d`` of (8.35) in closed form (what :func:`flatmpc.linearize.discretize` computes).
+
+    With the input held (``u_end`` None), ``Ψ`` grows linearly, so RK4's four stages reduce
+    to Simpson's rule on the heading (identical to the generic RK4). With ``u_end`` the
+    input is interpolated linearly from ``u`` to ``u_end`` over the step (RK4's stages at
+    ``u``, the midpoint and ``u_end``; Euler ignores ``u_end``).
+    """
+    va = u[..., 0]
+    psi = x[..., 2]
+    r = system.g * np.tan(u[..., 1]) / va
+    out = np.empty(np.broadcast_shapes(x.shape, u.shape[:-1] + (3,)))
+    if method == "euler":
+        out[..., 0] = x[..., 0] + dt * va * np.cos(psi)
+        out[..., 1] = x[..., 1] + dt * va * np.sin(psi)
+        out[..., 2] = psi + dt * r
+    elif u_end is None:
+        pm = psi + 0.5 * dt * r
+        pe = psi + dt * r
+        k = dt / 6.0 * va
+        out[..., 0] = x[..., 0] + k * (np.cos(psi) + 4.0 * np.cos(pm) + np.cos(pe))
+        out[..., 1] = x[..., 1] + k * (np.sin(psi) + 4.0 * np.sin(pm) + np.sin(pe))
+        out[..., 2] = psi + dt * r
+    else:
+        # generic RK4 with u(t) linear: ψ̇ depends on u only, so k2 = k3 for the heading
+        vm = 0.5 * (va + u_end[..., 0])
+        rm = system.g * np.tan(0.5 * (u[..., 1] + u_end[..., 1])) / vm
+        v1 = u_end[..., 0]
+        r1 = system.g * np.tan(u_end[..., 1]) / v1
+        p2 = psi + 0.5 * dt * r
+        p3 = psi + 0.5 * dt * rm
+        p4 = psi + dt * rm
+        k = dt / 6.0
+        out[..., 0] = x[..., 0] + k * (va * np.cos(psi) + 2.0 * vm * (np.cos(p2) + np.cos(p3))
+                                       + v1 * np.cos(p4))
+        out[..., 1] = x[..., 1] + k * (va * np.sin(psi) + 2.0 * vm * (np.sin(p2) + np.sin(p3))
+                                       + v1 * np.sin(p4))
+        out[..., 2] = psi + k * (r + 4.0 * rm + r1)
+    if d is not None:
+        out[..., 0] += dt * d[0]
+        out[..., 1] += dt * d[1]
+    return out
+
+
+def wind_flat_maps(px: np.ndarray, py: np.ndarray, vx: np.ndarray, vy: np.ndarray,
+                  ax: np.ndarray, ay: np.ndarray, psi_branch: np.ndarray,
+                  g: float) -> tuple[np.ndarray, np.ndarray]:
+    """The 3-DOF UAV's flat maps (8.36)–(8.37) in closed form, air-relative.
+
+    ``x = (p, atan2(v_y, v_x))``, ``u = (|v|, atan((a_y v_x − v_y a_x) / (g |v|)))`` for the
+    air-relative velocity ``v = ż − w`` and the acceleration ``a = z̈`` (a steady wind
+    does not change it), the heading moved by ``2πk`` to the branch nearest
+    ``psi_branch``. All arguments ``(m,)``; returns ``x (m, 3)``, ``u (m, 2)``.
+    """
+    m = vx.shape[0]
+    x = np.empty((m, 3))
+    u = np.empty((m, 2))
+    x[:, 0] = px
+    x[:, 1] = py
+    psi = np.arctan2(vy, vx)
+    x[:, 2] = psi + _TWO_PI * np.round((psi_branch - psi) * _INV_TWO_PI)
+    v = np.hypot(vx, vy)
+    u[:, 0] = v
+    u[:, 1] = np.arctan((ay * vx - vy * ax) / (g * v))
+    return x, u

@@ -55,10 +55,12 @@ class MPCController(Controller):
         cells, discretization, re-timing thresholds, α bounds and weight).
     path : PathSettings, optional
         Re-timing window, capture schedule and the α search.
-    clock : callable
-        ``clock(controller) -> Clock``, called once the models exist.
-    plan : type
-        A :class:`~flatmpc.mpc.plans.PlanStrategy` subclass.
+    clock : callable, optional
+        ``clock(controller) -> Clock``, called once the models exist; default the
+        class's :attr:`make_clock`.
+    plan : type, optional
+        A :class:`~flatmpc.mpc.plans.PlanStrategy` subclass; default the class's
+        :attr:`plan_strategy`.
     wind : Wind, optional
         The wind, when known (e.g. in simulation); default: estimated by a
         :class:`~flatmpc.wind_estimator.WindEstimator` from the measurements.
@@ -91,10 +93,15 @@ class MPCController(Controller):
     """
 
     name = "mpc"
+    #: The mode's clock, ``make_clock(controller) -> Clock`` (set by each mode).
+    make_clock: ClockFactory | None = None
+    #: The mode's plan strategy (set by each mode).
+    plan_strategy: type[PlanStrategy] | None = None
 
     def __init__(self, trajectory: Trajectory, limits: Limits | None = None,
                  settings: ControllerSettings | None = None, path: PathSettings | None = None,
-                 *, clock: ClockFactory, plan: type[PlanStrategy], wind: Wind | None = None,
+                 *, clock: ClockFactory | None = None, plan: type[PlanStrategy] | None = None,
+                 wind: Wind | None = None,
                  wind_filter_s: float | None = None, wind_tol: float = 0.2,
                  osqp_settings: dict[str, Any] | None = None) -> None:
         self.trajectory = trajectory
@@ -103,6 +110,11 @@ class MPCController(Controller):
         self.path = p = PathSettings() if path is None else path
         if not isinstance(p, PathSettings):
             raise ScenarioError(f"path: expected a PathSettings, got {type(p).__name__}")
+        clock = clock if clock is not None else type(self).make_clock
+        plan = plan if plan is not None else type(self).plan_strategy
+        if clock is None or plan is None:
+            raise ScenarioError(f"{type(self).__name__}: give a clock and a plan strategy "
+                                f"(or use a mode: TrackingMPC, PathMPC, SpeedMPC, SpeedLinearMPC)")
         sys_ = trajectory.system
         if (sys_.n_x, sys_.n_u) != (3, 2):
             raise ScenarioError(f"trajectory.system: the MPC modes need the 3-state, 2-input UAV "
@@ -114,7 +126,7 @@ class MPCController(Controller):
         self.N = self.problem.N
         self.strategy = plan(self.problem, p)
         self.horizons: dict[int, Horizon] = {self.N: Horizon(self.problem, self.models, self.N)}
-        self.clock = clock(self)
+        self.clock: Clock = clock(self)
         self._known_wind = None if wind is None else wind.vector
         self._estimator = WindEstimator(s.wind_filter_s if wind_filter_s is None else wind_filter_s)
         self._zero_w = np.zeros(WIND_DIM)
@@ -133,34 +145,9 @@ class MPCController(Controller):
         return self.horizons[self.N].mpc
 
     @property
-    def table(self) -> Any:
-        """The linearization table of the first stage's step (:attr:`Models.table`)."""
-        return self.models.table
-
-    @property
-    def tables(self) -> dict[float, Any]:
-        """One linearization table per distinct stage step."""
-        return self.models.tables
-
-    @property
-    def timing(self) -> Any:
-        """The wind-feasible timing (``None`` when the reference keeps its own)."""
-        return self.models.timing
-
-    @property
-    def rebuilds(self) -> int:
-        """Rebuilds of the models for a new wind."""
-        return self.models.rebuilds
-
-    @property
     def alpha(self) -> float:
         """Speed factor applied at the last step (1 unless an α mode)."""
         return self.strategy.alpha
-
-    @property
-    def alpha_bounds(self) -> tuple[float, float]:
-        """Bounds of the speed factor α (``settings.alpha_bounds``)."""
-        return self.problem.alpha_bounds
 
     @property
     def u_prev(self) -> np.ndarray:

@@ -26,7 +26,8 @@ import numpy as np
 
 from ..errors import ScenarioError
 from ..limits import Limits
-from ..linearize import WIND_DIM, LinearizationTable, _plain_uav, _uav_step, discretize
+from ..linearize import WIND_DIM, LinearizationTable, discretize
+from ..models.uav3dof import closed_form_step, is_builtin_uav
 from ..scenario import ControllerSettings
 from ..trajectory import Trajectory
 from ..varsampling import alpha_linearization
@@ -296,7 +297,7 @@ class Horizon:
         self._about_reference = s.affine == "reference"
         self._linear_input = s.reference_input == "linear"
         self._method = s.discretization
-        self._uav = _plain_uav(problem.system)
+        self._uav = is_builtin_uav(problem.system)
         self._zero_w = np.zeros(WIND_DIM)
 
     def reset(self) -> None:
@@ -353,7 +354,7 @@ class Horizon:
         sys_ = self.problem.system
         d = w if (w[0] != 0.0 or w[1] != 0.0) else None
         if self._uav:                           # closed form of the built-in UAV
-            return _uav_step(sys_, x, u, self.h, self._method, d, u_end)  # type: ignore[arg-type]
+            return closed_form_step(sys_, x, u, self.h, self._method, d, u_end)  # type: ignore[arg-type]
         out = np.empty(x.shape)
         for dt, ks in self.groups:
             out[..., ks, :] = discretize(sys_, x[..., ks, :], u[..., ks, :], dt, self._method, d,

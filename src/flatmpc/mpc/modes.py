@@ -49,17 +49,9 @@ Default tracking problem
     ``σ(τ)`` of the tracking controller when ``controller.timing = "wind-feasible"``.
 
 ``speed`` — the speed-profile factor α of (8.22)
-    The reference of stage s is taken at ``τ_c + α t_s``: the same path flown at α times
-    its (wind-feasible) speed — the flags are re-timed with ``α σ``, so the reference
-    airspeed and bank match the stretched positions. α ∈ ``controller.alpha_bounds`` is
-    chosen each step by a scalar search on the exact cost of (8.22): the QP is solved at
-    ``α_prev − h``, ``α_prev`` and ``α_prev + h`` (warm started), the parabola through the
-    three optimal costs gives a candidate (kept within ``α_prev ± alpha_trust``), which is
-    solved too unless it lies within ``alpha_tol`` of a probe, and the best of the three
-    or four is applied (the search's resolution is ``alpha_tol``; the cost is flat in α
-    near its minimum). The cost compared is the QP's own
-    objective (state, terminal, input and input-rate terms) plus
-    ``N · alpha_weight · (α − 1)²`` — (8.33)'s ``Σ_s ‖α(k+s) − 1‖`` for one α per horizon.
+    The reference of stage s is taken at ``τ_c + α t_s`` (the same path flown at α times
+    its speed), with α chosen each step by a scalar search on the QP's cost
+    (:class:`~flatmpc.mpc.plans.SpeedSearch` describes the search).
 
 ``speed-linear`` — the variable-sampling model, (8.23)–(8.34)
     α becomes a third QP input per stage, ``α_s``, with the bounds
@@ -95,18 +87,14 @@ Measured (3-DOF plant, paper reference, default controller; ``benchmarks/table_m
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 
 from ..guidance import L1Guidance
-from ..limits import Limits
-from ..scenario import ControllerSettings, Scenario
+from ..scenario import Scenario
 from ..trajectory import Trajectory
 from .clock import Clock, NominalClock, RetimedClock
 from .controller import MPCController
 from .plans import FixedSpeed, SpeedInput, SpeedSearch
-from .settings import PathSettings
 
 __all__ = ["PathMPC", "SpeedLinearMPC", "SpeedMPC", "TrackingMPC", "make_l1", "make_path",
            "make_speed", "make_speed_linear", "make_tracking"]
@@ -126,93 +114,46 @@ def _path_clock(c: MPCController) -> Clock:
 class TrackingMPC(MPCController):
     """The ``tracking`` mode: nominal clock (re-timed past ``settings.tracking_retime``), α = 1.
 
-    Parameters
-    ----------
-    trajectory, limits, settings, path
-        As for :class:`~flatmpc.mpc.controller.MPCController`.
-    **kw
-        ``wind``, ``wind_filter_s``, ``wind_tol``, ``osqp_settings``.
+    Parameters as :class:`~flatmpc.mpc.controller.MPCController` (without ``clock`` and
+    ``plan``).
     """
 
     name = "tracking"
-
-    def __init__(self, trajectory: Trajectory, limits: Limits | None = None,
-                 settings: ControllerSettings | None = None, path: PathSettings | None = None,
-                 **kw: Any) -> None:
-        super().__init__(trajectory, limits, settings, path, clock=_tracking_clock,
-                         plan=FixedSpeed, **kw)
+    make_clock = staticmethod(_tracking_clock)
+    plan_strategy = FixedSpeed
 
 
 class PathMPC(MPCController):
     """The ``path`` mode: closest-point re-timing (8.20) and the MPC (8.21), α = 1.
 
-    Parameters as :class:`TrackingMPC`; ``settings.retime_threshold`` sets the re-timing
-    policy. ``clock.retimer`` is the virtual clock (``tau``, ``distance``).
+    ``settings.retime_threshold`` sets the re-timing policy; ``clock.retimer`` is the
+    virtual clock (``tau``, ``distance``), ``clock.capture_offset(d)`` the capture schedule.
     """
 
     name = "path"
-
-    def __init__(self, trajectory: Trajectory, limits: Limits | None = None,
-                 settings: ControllerSettings | None = None, path: PathSettings | None = None,
-                 **kw: Any) -> None:
-        super().__init__(trajectory, limits, settings, path, clock=_path_clock,
-                         plan=FixedSpeed, **kw)
-
-    @property
-    def retimer(self) -> Any:
-        """The re-timing clock's :class:`~flatmpc.pathfollow.Retimer`."""
-        return self.clock.retimer  # type: ignore[attr-defined]
-
-    def capture_offset(self, distance: float) -> float:
-        """Position error shown to the QP at ``distance`` from the closest point [m]."""
-        return self.clock.capture_offset(distance)  # type: ignore[attr-defined]
+    make_clock = staticmethod(_path_clock)
+    plan_strategy = FixedSpeed
 
 
 class SpeedMPC(MPCController):
     """The ``speed`` mode: the speed-profile factor α of (8.22) by a scalar search
-    (:class:`~flatmpc.mpc.plans.SpeedSearch`); ``info.alpha`` is the α applied."""
+    (:class:`~flatmpc.mpc.plans.SpeedSearch`: ``strategy.cost``, ``strategy.evaluations``,
+    ``strategy.cost_at(α)``); ``info.alpha`` is the α applied."""
 
     name = "speed"
-
-    def __init__(self, trajectory: Trajectory, limits: Limits | None = None,
-                 settings: ControllerSettings | None = None, path: PathSettings | None = None,
-                 **kw: Any) -> None:
-        super().__init__(trajectory, limits, settings, path, clock=_path_clock,
-                         plan=SpeedSearch, **kw)
-
-    @property
-    def evaluations(self) -> int:
-        """QP solves of the last step."""
-        return self.strategy.evaluations  # type: ignore[attr-defined]
-
-    @property
-    def cost(self) -> float:
-        """Cost of (8.22) (plus the α term) of the applied plan."""
-        return self.strategy.cost  # type: ignore[attr-defined]
-
-    def cost_at(self, alpha: float) -> float:
-        """:meth:`~flatmpc.mpc.plans.SpeedSearch.cost_at`."""
-        return self.strategy.cost_at(alpha)  # type: ignore[attr-defined]
+    make_clock = staticmethod(_path_clock)
+    plan_strategy = SpeedSearch
 
 
 class SpeedLinearMPC(MPCController):
     """The ``speed-linear`` mode: α as a QP input through the variable-sampling model
     (:class:`~flatmpc.mpc.plans.SpeedInput`); ``info.alpha`` is the first stage's α,
-    which advances the virtual time by (8.34) when the step does not re-time."""
+    which advances the virtual time by (8.34) when the step does not re-time;
+    ``last_solution.u[:, 2]`` is the α of every stage."""
 
     name = "speed-linear"
-
-    def __init__(self, trajectory: Trajectory, limits: Limits | None = None,
-                 settings: ControllerSettings | None = None, path: PathSettings | None = None,
-                 **kw: Any) -> None:
-        super().__init__(trajectory, limits, settings, path, clock=_path_clock,
-                         plan=SpeedInput, **kw)
-
-    @property
-    def alpha_plan(self) -> np.ndarray:
-        """The α of every stage of the last plan."""
-        sol = self.last_solution
-        return np.ones(self.N) if sol is None else sol.u[:, 2].copy()
+    make_clock = staticmethod(_path_clock)
+    plan_strategy = SpeedInput
 
 
 # --------------------------------------------------------------------------- factories

@@ -12,7 +12,8 @@ import numpy as np
 
 from ..errors import ScenarioError
 from ..limits import Limits
-from ..linearize import WIND_DIM, _plain_uav, air_relative_reference, uav_flat_maps
+from ..linearize import WIND_DIM, air_relative_reference
+from ..models.uav3dof import is_builtin_uav, wind_flat_maps
 from ..scenario import ControllerSettings
 from ..trajectory import Trajectory
 
@@ -63,7 +64,7 @@ class ReferenceSampler:
         xs = trajectory.state(inside)
         self._branch = xs
         self.n = n
-        self._fast = _plain_uav(self.system) and fl.shape[0] == 3
+        self._fast = is_builtin_uav(self.system) and fl.shape[0] == 3
         self._psi = np.ascontiguousarray(xs[:, 2])
         self._inv_h = 1.0 / self.h
         self._g = float(getattr(self.system, "g", 9.81))
@@ -128,7 +129,7 @@ class ReferenceSampler:
             vx = vx - wind[0]
             vy = vy - wind[1]
         ib = np.minimum(i + (w[:, 0] >= 0.5), self.n - 1)
-        return uav_flat_maps(a[:, 0], a[:, 1], vx, vy, ax, ay, self._psi[ib], self._g)
+        return wind_flat_maps(a[:, 0], a[:, 1], vx, vy, ax, ay, self._psi[ib], self._g)
 
 
 def retime_flags(flags: np.ndarray, rate: np.ndarray, rate_slope: np.ndarray | None) -> np.ndarray:
