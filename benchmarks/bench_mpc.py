@@ -1,6 +1,7 @@
 """Speed of the tracking MPC, and a nonlinear MPC of the same problem for comparison.
 
-Run: ``PYTHONPATH=src python benchmarks/bench_mpc.py [--quick] [--no-nmpc] [--study | --study-only]``.
+Run: ``python benchmarks/bench_mpc.py [--quick] [--no-nmpc] [--study | --study-only]``
+(the NMPC comparison needs CasADi: ``pip install -e ".[bench]"``).
 
 Prints, for the default controller on the paper scenario (3-DOF plant):
 
@@ -24,6 +25,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import gc
+import importlib.util
 import json
 import time
 
@@ -272,6 +274,9 @@ def main() -> None:
     for nl in (10, 100, 1000):
         w_, c_, _ = time_steps(traj, sc.limits, dataclasses.replace(s, n_lin=nl), n // 2)
         print(f"  N_l = {nl:5d}: wall {_ms(w_)};  cpu {_ms(c_)}")
+    if not a.no_nmpc and importlib.util.find_spec("casadi") is None:
+        print("NMPC comparison skipped: CasADi is not installed (pip install -e \".[bench]\")")
+        a.no_nmpc = True
     if not a.no_nmpc:
         m = 150 if a.quick else 400
         tn = bench_nmpc(traj, sc.limits, s, m)
