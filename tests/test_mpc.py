@@ -11,7 +11,7 @@ from flatmpc.controller import SolverStatus
 from flatmpc.errors import ScenarioError
 from flatmpc.limits import Limits
 from flatmpc.linearize import air_relative_reference
-from flatmpc.mpc import LinearMPC, ReferenceSampler, WindEstimator, WindTiming
+from flatmpc.mpc import LinearMPC, MPCSolution, Problem, ReferenceSampler, WindEstimator, WindTiming
 from flatmpc.plant import UAV3DOFPlant
 from flatmpc.trajectory import Trajectory
 from flatmpc.wind import Wind
@@ -122,6 +122,44 @@ def test_input_rate_penalty_equals_the_dense_solution(form):
                         deviation=form == "deviation", steps_first=steps_first)
         np.testing.assert_allclose(sol.u, U, atol=LQ_TOL)
         np.testing.assert_allclose(sol.x[1:], X, atol=LQ_TOL)
+
+
+@pytest.mark.parametrize("form", ["absolute", "deviation"])
+def test_objective_is_the_qp_cost_and_its_minimum(form):
+    """LinearMPC.objective (what the speed mode compares) is the cost the QP minimises:
+    equal to the cost written out by hand, and larger for any other feasible plan."""
+    rng = np.random.default_rng(3)
+    A, B, d, xr, ur, x0, Q, R, P = random_problem(rng)
+    S, S1 = rng.uniform(0.5, 5, 2), rng.uniform(0.5, 5, 2)
+    u_prev = rng.normal(size=2)
+    mpc = LinearMPC(3, 2, 6, Q, R, [-1e3] * 2, [1e3] * 2, P=P, du_weight=S, du_weight_first=S1,
+                    rate_penalty=form, steps_per_stage=2.0, osqp_settings=TIGHT)
+    sol = mpc.solve(x0, u_prev, A, B, d, xr, ur)
+
+    def by_hand(u):
+        x = [x0]
+        for k in range(6):
+            x.append(A[k] @ x[k] + B[k] @ u[k] + d[k])
+        ex = np.array(x[1:]) - xr[1:]
+        J = sum(e @ (Q * e) for e in ex[:-1]) + ex[-1] @ P @ ex[-1]
+        J += sum((uk - urk) @ (R * (uk - urk)) for uk, urk in zip(u, ur))
+        dev = form == "deviation"
+        m0 = u[0] - u_prev - dev * (ur[1] - ur[0]) / 2.0
+        J += m0 @ (S1 * m0)
+        for k in range(1, 6):
+            m = u[k] - u[k - 1] - dev * (ur[k] - ur[k - 1])
+            J += m @ (S * m)
+        return J, np.array(x)
+
+    J_hand, x_hand = by_hand(sol.u)
+    np.testing.assert_allclose(sol.x, x_hand, atol=1e-8)
+    assert mpc.objective(sol, xr, ur, u_prev) == pytest.approx(J_hand, rel=1e-10)
+    for _ in range(5):          # any other plan costs more
+        other = sol.u + 0.05 * rng.normal(size=sol.u.shape)
+        J_other, x_other = by_hand(other)
+        assert mpc.objective(MPCSolution(other, x_other, 0, 0.0), xr, ur, u_prev) \
+            == pytest.approx(J_other, rel=1e-10)
+        assert J_other > J_hand
 
 
 def test_deviation_rate_penalty_leaves_an_exact_reference_alone():
@@ -407,3 +445,26 @@ def test_reference_sampler_matches_the_trajectory_and_extends_straight():
     xw, _ = samp.reference(t, np.array([1.0, 2.0]))
     x2, _ = air_relative_reference(traj.system, traj.flags(t, 2), np.array([1.0, 2.0]), traj.state(t))
     np.testing.assert_allclose(xw, x2, atol=1e-4)
+
+
+def test_problem_sizes_its_weights_from_the_system():
+    """The QP description takes its dimensions from the FlatSystem and names the setting
+    whose length does not match."""
+    import dataclasses
+
+    from flatmpc.models.uav3dof import UAV3DOF
+    from flatmpc.scenario import ControllerSettings
+
+    s = ControllerSettings()
+    p = Problem(UAV3DOF(), Limits(), s)
+    assert (p.n_x, p.n_u, p.n_qp_inputs) == (3, 2, 2)
+    assert p.qp(5).n_var == 5 * (3 + 2)
+    assert Problem(UAV3DOF(), Limits(), s, alpha_column="taylor").qp(4).n_u == 3
+
+    class FourStates(UAV3DOF):
+        n_x = 4
+
+    with pytest.raises(ScenarioError, match=r"controller\.Q: expected 4 weights .*FourStates.*got 3"):
+        Problem(FourStates(), Limits(), s)
+    with pytest.raises(ScenarioError, match="alpha_weight"):
+        Problem(UAV3DOF(), Limits(), dataclasses.replace(s, alpha_weight=0.0), alpha_column="taylor")

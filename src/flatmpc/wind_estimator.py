@@ -36,13 +36,15 @@ class WindEstimator:
     Parameters
     ----------
     time_constant : float
-        Filter time constant [s], > 0.
+        Filter time constant [s], > 0. Each user sets its own: the MPC modes
+        ``controller.wind_filter_s`` (30 s, long against gusts), L1 ``wind_tau`` (2 s), the
+        measurement guard 3 s.
     """
 
     #: Shortest time between two measurements that is differenced [s].
     MIN_DT = 1e-6
 
-    def __init__(self, time_constant: float = 2.0) -> None:
+    def __init__(self, time_constant: float) -> None:
         if not np.isfinite(time_constant) or time_constant <= 0:
             raise ScenarioError(f"time_constant: expected a finite number > 0 s, got {time_constant!r}")
         self.time_constant = float(time_constant)

@@ -70,6 +70,12 @@ class Problem:
         if len(limits.u_min) != self.n_u:
             raise ScenarioError(f"limits: {len(limits.u_min)} inputs, but the model "
                                 f"{type(system).__name__} has n_u = {self.n_u}")
+        for field, v, n, what in (("controller.Q", settings.Q, self.n_x, "state"),
+                                  ("controller.R", settings.R, self.n_u, "input"),
+                                  ("controller.rate_weight", settings.rate_weight, self.n_u, "input")):
+            if np.size(v) != n:
+                raise ScenarioError(f"{field}: expected {n} weights (one per {what} of "
+                                    f"{type(system).__name__}), got {np.size(v)}")
         if alpha_column not in (None, "taylor", "chapter"):
             raise ScenarioError(f"alpha_column: expected None, 'taylor' or 'chapter', "
                                 f"got {alpha_column!r}")
