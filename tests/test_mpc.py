@@ -468,3 +468,81 @@ def test_problem_sizes_its_weights_from_the_system():
         Problem(FourStates(), Limits(), s)
     with pytest.raises(ScenarioError, match="alpha_weight"):
         Problem(UAV3DOF(), Limits(), dataclasses.replace(s, alpha_weight=0.0), alpha_column="taylor")
+
+
+def _drift_measurements(wind_of_t, n=3000, dt=0.01, noise=0.0, seed=0):
+    """Straight flight at 20 m/s heading north-east through ``wind_of_t(t)``: positions
+    integrated exactly, with optional position noise."""
+    rng = np.random.default_rng(seed)
+    psi, va = 0.7, 20.0
+    p = np.zeros(2)
+    ys = []
+    for k in range(n):
+        y = np.array([p[0], p[1], psi, 150.0, va, 0.0])
+        y[:2] += noise * rng.standard_normal(2)
+        ys.append(y)
+        p = p + dt * (va * np.array([np.cos(psi), np.sin(psi)]) + wind_of_t(k * dt))
+    return ys
+
+
+def test_wind_estimator_separates_a_gust_from_the_mean():
+    """Mean 4 m/s from the north, a 2 m/s gust from the east from 10 to 13 s: the current
+    wind takes the gust within a second and drops it as fast, the 30 s mean barely moves;
+    with 5 cm of position noise the current wind's noise stays near 0.1 m/s (the α-β
+    observer)."""
+    mean = np.array([-4.0, 0.0])
+    gust = np.array([0.0, -2.0])
+    ys = _drift_measurements(lambda t: mean + (gust if 10.0 <= t < 13.0 else 0.0))
+    est = WindEstimator(30.0, 0.1)
+    est.reset(ys[0])
+    cur, avg = [], []
+    for y in ys[1:]:
+        est.update(y, 0.01)
+        cur.append(est.current.copy())
+        avg.append(est.estimate.copy())
+    cur, avg = np.array(cur), np.array(avg)
+    np.testing.assert_allclose(cur[900], mean, atol=1e-6)          # before the gust: exact
+    np.testing.assert_allclose(cur[1100:1300].mean(axis=0), mean + gust, atol=0.02)
+    np.testing.assert_allclose(cur[1400:].mean(axis=0), mean, atol=0.02)
+    assert np.abs(avg[1300] - mean).max() < 0.5                       # the mean: slow
+    noisy = _drift_measurements(lambda t: mean, noise=0.05, seed=1)
+    est = WindEstimator(30.0, 0.1)
+    est.reset(noisy[0])
+    cur = np.array([est.update(y, 0.01) is not None and est.current.copy() for y in noisy[1:]])
+    assert cur[500:].std(axis=0).max() < 0.15
+    assert np.abs(cur[500:].mean(axis=0) - mean).max() < 0.05
+
+
+def test_turn_gain_map_keeps_commands_inside_the_limits():
+    """The QP's bank limits for a gain k map back onto the command's box and rate."""
+    from flatmpc.mpc.turn_gain import TurnGain
+
+    for k in (0.85, 0.94, 1.0, 1.1, 1.2):
+        tg = TurnGain(9.81, fixed=k)
+        bank, rate = tg.plan_limits(0.436, 0.04)
+        assert tg.to_command(bank) == pytest.approx(0.436, abs=1e-12)
+        phis = np.linspace(-bank, bank, 2001)
+        cmd = np.array([tg.to_command(p) for p in phis])
+        assert np.abs(cmd).max() <= 0.436 + 1e-12
+        slope = np.abs(np.diff(cmd) / np.diff(phis))        # dΦ/dΦ_p
+        assert slope.max() * rate <= 0.04 * (1 + 1e-6)       # planned rate → command rate
+        for p in phis[::97]:
+            assert tg.to_plan(tg.to_command(p)) == pytest.approx(p, abs=1e-12)
+    with pytest.raises(ScenarioError, match="turn_gain"):
+        TurnGain(9.81, fixed=3.0)
+
+
+def test_turn_gain_estimate_is_exact_on_the_model():
+    """Measurements of the model itself (Ψ̇ = g tan Φ / v_a) give k = 1; a vehicle turning
+    at 0.9 of it gives 0.9."""
+    from flatmpc.mpc.turn_gain import TurnGain
+
+    for k_true in (1.0, 0.9):
+        tg = TurnGain(9.81, time_constant=30.0, tol=1e-4)
+        psi, dt = 0.0, 0.01
+        tg.reset(np.array([0, 0, psi, 150, 25.0, 0.0]))
+        for i in range(6000):
+            phi = 0.3 * np.sin(0.05 * i * dt)
+            psi += dt * k_true * 9.81 * np.tan(phi) / 25.0
+            tg.update(np.array([0, 0, psi, 150, 25.0, phi]), dt)
+        assert tg.estimate == pytest.approx(k_true, abs=0.01)

@@ -83,6 +83,38 @@ def test_gusty_6dof_flight_has_no_limit_cycle_at_the_bank_rate_limit(paper_scena
     assert at_limit < 0.05, at_limit
 
 
+@pytest.mark.slow
+def test_moderate_turbulence_8_mps_path_mode_beats_l1(paper_scenario, paper_trajectory):
+    """6-DOF, 8 m/s from the north-east, moderate turbulence, seed 3 (the issue's case):
+    path mode was 75 m rms and not completed (a waypoint missed by 129 m) where L1 flew
+    30 m rms. Before the gust entered the prediction model it flew 13.8 m (L1 33.5 m); now
+    3.7 m."""
+    sc = _with_sim(paper_scenario, plant="6dof", wind="8@45", gusts="moderate", seed=3)
+    _, m = run_case(sc, paper_trajectory, "path")
+    _, m_l1 = run_case(sc, paper_trajectory, "l1")
+    assert m.completed
+    assert m.path_error_rms_m < 0.25 * m_l1.path_error_rms_m, (m.path_error_rms_m,
+                                                                m_l1.path_error_rms_m)
+    assert m.input_violation_max == 0.0 and m.rate_violation_max == 0.0
+
+
+def test_6dof_turn_gain_is_identified_and_shrinks_the_calm_floor(paper_scenario, paper_trajectory):
+    """The Aerosonde under its autopilot turns at 0.94 of the coordinated-turn rate; the
+    runner identifies it (1 for the 3-DOF plant) and the bank map removes the standing
+    turn error: calm 6-DOF path error 0.63 m rms with k = 1, 0.24 m with k identified."""
+    from flatmpc.runner import identified
+
+    sc = _with_sim(paper_scenario, plant="6dof", wind="0@0", gusts="none")
+    k6 = identified(sc, paper_trajectory).controller.turn_gain
+    k3 = identified(_with_sim(paper_scenario, plant="3dof"), paper_trajectory).controller.turn_gain
+    assert 0.9 < k6 < 0.97 and k3 == 1.0
+    _, m = run_case(sc, paper_trajectory, "path")
+    _, m1 = run_case(sc.with_(controller=dataclasses.replace(sc.controller, turn_gain=1.0)),
+                     paper_trajectory, "path")
+    assert m.path_error_rms_m < 0.6 * m1.path_error_rms_m, (m.path_error_rms_m, m1.path_error_rms_m)
+    assert m.rate_violation_max == 0.0 and m.input_violation_max == 0.0
+
+
 def test_start_parsing_takes_a_heading_and_negative_lists():
     p, h = parse_start("-30,-800,150,45")
     np.testing.assert_array_equal(p, [-30.0, -800.0, 150.0])

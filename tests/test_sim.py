@@ -117,7 +117,8 @@ def test_start_off_the_reference_and_the_record(short_ref):
     dp = path_distance(short_ref, res.y[:, :2])
     assert dp[-500:].max() < 5.0 and dp[0] > 10.0            # converges onto the path
     # the tracking clock re-times past 10 m (tracking_retime), so it records its distance
-    assert set(res.extras) == {"wind_estimate", "x_ref_used", "u_ref_used", "path_distance_m"}
+    assert set(res.extras) == {"wind_estimate", "x_ref_used", "u_ref_used", "path_distance_m",
+                               "turn_gain"}
     assert res.extras["x_ref_used"].shape == (res.steps, 3)
     assert res.extras["path_distance_m"][0] > 10.0 and res.extras["path_distance_m"][-1] < 5.0
 

@@ -19,7 +19,7 @@ from .scenario import Scenario
 from .sim import SimResult, simulate
 from .trajectory import Trajectory
 
-__all__ = ["make_plant", "run_case", "references_from_meta", "MAX_START_DISTANCE_M"]
+__all__ = ["identified", "make_plant", "run_case", "references_from_meta", "MAX_START_DISTANCE_M"]
 
 #: A start farther than this from every point of the reference is refused [m].
 MAX_START_DISTANCE_M = 5000.0
@@ -46,6 +46,36 @@ def make_plant(scenario: Scenario) -> Plant:
         plant = SensorFaults(plant, noise_std=sim.noise_std, delay_steps=sim.delay_steps,
                              nan_rate=sim.nan_rate, outlier_rate=sim.outlier_rate, seed=sim.seed)
     return plant
+
+
+#: Identified turn gains of the plants flown in this process, by plant and conditions.
+_TURN_GAINS: dict[tuple[Any, ...], float] = {}
+
+
+def identified(scenario: Scenario, trajectory: Trajectory) -> Scenario:
+    """``scenario`` with ``controller.turn_gain = "identify"`` resolved: the turn-rate gain
+    of its plant under the inner loops, identified in calm air at the reference's initial
+    airspeed (:func:`~flatmpc.mpc.turn_gain.identify_turn_gain`), to three decimals (1
+    for the 3-DOF plant). Other scenarios are returned as they are."""
+    import dataclasses
+
+    cs = scenario.controller
+    if cs.turn_gain != "identify":
+        return scenario
+    from .mpc.turn_gain import identify_turn_gain
+    from .wind import Wind
+
+    sim, lim = scenario.simulation, scenario.limits
+    va = float(np.clip(trajectory.input(np.array([trajectory.t0]))[0, 0],
+                       lim.airspeed_min, lim.airspeed_max))
+    key = (sim.plant, lim, cs.Te, round(va, 3))
+    k = _TURN_GAINS.get(key)
+    if k is None:
+        calm = dataclasses.replace(sim, wind=Wind(), gusts="none", noise_std=None, delay_steps=0,
+                                   nan_rate=0.0, outlier_rate=0.0)
+        plant = make_plant(scenario.with_(simulation=calm))
+        k = _TURN_GAINS[key] = round(identify_turn_gain(plant, va, Te=cs.Te), 3)
+    return scenario.with_(controller=dataclasses.replace(cs, turn_gain=k))
 
 
 def references_from_meta(meta: dict[str, Any]) -> list[tuple[float, Trajectory, float]]:
@@ -94,6 +124,7 @@ def run_case(scenario: Scenario, trajectory: Trajectory, mode: str = "tracking",
     from .linearize import air_relative_reference
     from .modes import make_controller
 
+    scenario = identified(scenario, trajectory)
     replanning = bool(scenario.events) or scenario.moving_target is not None
     if replanning:
         from .replan import ReplanningController

@@ -222,6 +222,23 @@ class ControllerSettings:
         turbulence (Dryden ``L/V`` ≈ 8 s at 150 m), so that gusts do not drive the
         wind-aware reference; the estimate still starts as the running mean of the raw
         estimates, exact from the first step under a steady wind.
+    gust_filter_s : float
+        Time constant of the estimator's *current* wind (mean plus gust) [s], > 0: short,
+        so that the prediction model sees the drift the vehicle has now.
+    gust_decay_s : float
+        The prediction model's wind at stage ``k`` (starting ``t_k`` after now) is
+        ``w_mean + (w_current − w_mean) e^{−t_k / gust_decay_s}``: the gust measured now,
+        decaying over the horizon like Dryden turbulence (correlation time ``L/V`` ≈ 8 s at
+        150 m). 0: the model uses the mean wind only.
+    turn_gain : "identify", "estimate" or float
+        The vehicle's turn-rate gain ``k`` in ``Ψ̇ = k g tan Φ / v_a``
+        (:mod:`flatmpc.mpc.turn_gain`); the QP's bank is mapped to the command
+        ``atan(tan Φ_p / k)`` so that the vehicle turns as predicted. ``"identify"``: the
+        runner identifies ``k`` on the scenario's plant in calm air before the flight
+        (0.943 for the 6-DOF Aerosonde under its autopilot, 1 for the 3-DOF plant; a
+        controller built directly, without the runner, takes 1); ``"estimate"``: least
+        squares in flight (biased low, to 0.8–0.87, in moderate turbulence); a number fixes
+        it; 1 is the chapter's coordinated turn (no map).
     """
 
     Te: float = 0.01
@@ -246,6 +263,9 @@ class ControllerSettings:
     retime_threshold: float = 0.0
     tracking_retime: float = 10.0
     wind_filter_s: float = 30.0
+    gust_filter_s: float = 0.1
+    gust_decay_s: float = 6.0
+    turn_gain: str | float = "identify"
 
     def __post_init__(self) -> None:
         _num("controller.Te", self.Te, lo=0.0, lo_open=True)
@@ -308,6 +328,14 @@ class ControllerSettings:
                                 f"never), got {trt!r}")
         object.__setattr__(self, "tracking_retime", float(trt))
         _num("controller.wind_filter_s", self.wind_filter_s, lo=0.0, lo_open=True)
+        _num("controller.gust_filter_s", self.gust_filter_s, lo=0.0, lo_open=True)
+        _num("controller.gust_decay_s", self.gust_decay_s, lo=0.0)
+        tg = self.turn_gain
+        if tg not in ("identify", "estimate"):
+            if isinstance(tg, bool) or not isinstance(tg, (int, float)) or not 0.5 <= tg <= 2.0:
+                raise ScenarioError(f"controller.turn_gain: expected 'identify', 'estimate' or a "
+                                    f"number in [0.5, 2], got {tg!r}")
+            object.__setattr__(self, "turn_gain", float(tg))
 
     @property
     def dt_pred(self) -> float:

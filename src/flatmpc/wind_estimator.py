@@ -19,7 +19,8 @@ __all__ = ["WindEstimator"]
 
 
 class WindEstimator:
-    """Steady-wind estimate from consecutive measurements (ground minus air velocity).
+    """Wind estimate from consecutive measurements (ground minus air velocity): the mean
+    wind and, optionally, the current wind (mean plus turbulence).
 
     With ``p`` the horizontal position, ``ψ`` the heading and ``v_a`` the airspeed of two
     measurements ``Te`` apart, the raw estimate is::
@@ -33,22 +34,51 @@ class WindEstimator:
     not stuck for seconds at one noisy difference (0.05 m of position noise over
     ``Te = 0.01`` s is ~7 m/s in one raw estimate).
 
+    With ``gust_time_constant`` ``τ_g`` a second, fast estimate gives the *current* wind
+    (mean plus gust), :attr:`current`; the difference is the gust, separated from the
+    mean by its time scale (Dryden turbulence at 150 m and 25 m/s has a correlation time
+    ``L/V`` of about 8 s: the mean's filter is long against it, the gust's short). A low
+    pass of the raw differences that fast would pass the position noise, amplified by
+    ``1/Te``; the current wind is instead the velocity state of a second-order position
+    observer (an α-β filter) of bandwidth ``ω = 1/τ_g``, damping 0.7::
+
+        p̂⁻ = p̂ + Te (v̄_a (cos ψ̄, sin ψ̄) + ŵ_c),   e = p − p̂⁻
+        p̂ = p̂⁻ + 1.4 ω Te e,   ŵ_c ← ŵ_c + ω² Te e
+
+    (0.05 m of position noise at ``Te = 0.01`` s: 0.1 m/s of noise on ``ŵ_c`` at
+    ``τ_g = 0.1`` s, against 0.5 m/s for the low pass of the differences).
+
     Parameters
     ----------
     time_constant : float
-        Filter time constant [s], > 0. Each user sets its own: the MPC modes
+        Time constant of the mean wind [s], > 0. Each user sets its own: the MPC modes
         ``controller.wind_filter_s`` (30 s, long against gusts), L1 ``wind_tau`` (2 s), the
         measurement guard 3 s.
+    gust_time_constant : float, optional
+        Time constant of the current wind [s], > 0 (the MPC modes'
+        ``controller.gust_filter_s``); default: no separate current wind
+        (:attr:`current` is the mean).
+
+    Attributes
+    ----------
+    estimate : ndarray (2,)
+        The mean wind [m/s].
+    current : ndarray (2,)
+        The current wind [m/s].
     """
 
     #: Shortest time between two measurements that is differenced [s].
     MIN_DT = 1e-6
 
-    def __init__(self, time_constant: float) -> None:
-        if not np.isfinite(time_constant) or time_constant <= 0:
-            raise ScenarioError(f"time_constant: expected a finite number > 0 s, got {time_constant!r}")
+    def __init__(self, time_constant: float, gust_time_constant: float | None = None) -> None:
+        for name, v in (("time_constant", time_constant), ("gust_time_constant", gust_time_constant)):
+            if v is not None and (not np.isfinite(v) or v <= 0):
+                raise ScenarioError(f"{name}: expected a finite number > 0 s, got {v!r}")
         self.time_constant = float(time_constant)
+        self.gust_time_constant = None if gust_time_constant is None else float(gust_time_constant)
+        self._p: list[float] | None = None      # the observer's position
         self.estimate = np.zeros(WIND_DIM)
+        self.current = self.estimate
         self._y: np.ndarray | None = None
         self._yl: list[float] | None = None
         self._started = False
@@ -58,13 +88,16 @@ class WindEstimator:
         self._y = np.array(y0, float)
         self._yl = None
         self.estimate = np.zeros(WIND_DIM) if initial is None else np.array(initial, float)
+        self.current = self.estimate
         self._started = initial is not None
         self._n = 0
+        self._p = None if not np.all(np.isfinite(self._y[:2])) else self._y[:2].tolist()
 
     def continue_from(self, estimate: np.ndarray) -> None:
         """Take ``estimate`` as the filter's state (the next raw estimates are low-passed
         into it, not averaged from scratch); the measurement history is kept."""
         self.estimate = np.array(estimate, float)
+        self.current = self.estimate
         self._started = True
         self._n = 0
 
@@ -83,24 +116,46 @@ class WindEstimator:
         yp = self._yl if self._yl is not None else self._y.tolist()
         psi = 0.5 * (yl[2] + yp[2])
         va = 0.5 * (yl[4] + yp[4])
-        rx = (yl[0] - yp[0]) / dt - va * math.cos(psi)
-        ry = (yl[1] - yp[1]) / dt - va * math.sin(psi)
+        vx, vy = va * math.cos(psi), va * math.sin(psi)      # air velocity
+        rx = (yl[0] - yp[0]) / dt - vx
+        ry = (yl[1] - yp[1]) / dt - vy
         self._yl = yl
         if not (math.isfinite(rx) and math.isfinite(ry)):
             return self.estimate
+        if self.gust_time_constant is not None:
+            self._observe(yl, vx, vy, dt)
         if not self._started:
-            self.estimate = np.array([rx, ry])
+            self.estimate = self.current = np.array([rx, ry])
+            self._p = [yl[0], yl[1]]
             self._started = True
             self._n = 1
-        else:
-            a = min(1.0, dt / self.time_constant)
-            if self._n:                         # still averaging from the start
-                self._n += 1
-                if 1.0 / self._n > a:
-                    a = 1.0 / self._n
-                else:
-                    self._n = 0
-            e = self.estimate
-            self.estimate = np.array([e[0] + a * (rx - e[0]), e[1] + a * (ry - e[1])])
+            return self.estimate
+        a = min(1.0, dt / self.time_constant)
+        if self._n:                         # still averaging from the start
+            self._n += 1
+            if 1.0 / self._n > a:
+                a = 1.0 / self._n
+            else:
+                self._n = 0
+        e = self.estimate
+        self.estimate = np.array([e[0] + a * (rx - e[0]), e[1] + a * (ry - e[1])])
+        if self.gust_time_constant is None:
+            self.current = self.estimate
         return self.estimate
+
+    def _observe(self, yl: list[float], vx: float, vy: float, dt: float) -> None:
+        """One step of the α-β position observer (class notes) for the measured position
+        ``yl[:2]`` and the mean air velocity ``(vx, vy)`` of the step."""
+        p = self._p
+        if p is None:
+            self._p = [yl[0], yl[1]]
+            return
+        w = self.current
+        om = dt / self.gust_time_constant          # ω Te
+        ka, kb = min(1.0, 1.4 * om), om * om / dt
+        px = p[0] + dt * (w[0] + vx)
+        py = p[1] + dt * (w[1] + vy)
+        ex, ey = yl[0] - px, yl[1] - py
+        self._p = [px + ka * ex, py + ka * ey]
+        self.current = np.array([w[0] + kb * ex, w[1] + kb * ey])
 

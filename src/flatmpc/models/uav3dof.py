@@ -78,8 +78,8 @@ class UAV3DOF(FlatSystem):
         out[..., 1] = va * np.sin(psi)
         out[..., 2] = self.g * np.tan(phi) / va
         if d is not None:
-            out[..., 0] += d[0]
-            out[..., 1] += d[1]
+            out[..., 0] += d[..., 0]
+            out[..., 1] += d[..., 1]
         return out
 
     def jacobians(self, x: np.ndarray, u: np.ndarray,
@@ -160,8 +160,8 @@ def closed_form_step(system: UAV3DOF, x: np.ndarray, u: np.ndarray, dt: float, m
                                        + v1 * np.sin(p4))
         out[..., 2] = psi + k * (r + 4.0 * rm + r1)
     if d is not None:
-        out[..., 0] += dt * d[0]
-        out[..., 1] += dt * d[1]
+        out[..., 0] += dt * d[..., 0]
+        out[..., 1] += dt * d[..., 1]
     return out
 
 

@@ -5,8 +5,10 @@ is this controller with a clock (:mod:`flatmpc.mpc.clock`) and a plan strategy
 (:mod:`flatmpc.mpc.plans`). One step:
 
 1. **wind**: the estimate of :class:`~flatmpc.wind_estimator.WindEstimator` (or the known
-   wind); the models are rebuilt along the wind-aware reference when it moved
-   (:meth:`~flatmpc.mpc.horizon.Models.update`);
+   wind): the mean wind drives the wind-aware reference, its timing and the models
+   (rebuilt when it moved, :meth:`~flatmpc.mpc.horizon.Models.update`); the prediction
+   model flies the mean plus the current gust, decaying over the horizon
+   (:meth:`~flatmpc.mpc.horizon.Horizon.model_wind`);
 2. **clock**: the virtual time τ of the step (nominal, or re-timed by (8.20));
 3. **horizon**: the QP of the next horizon length (Remark 8.8 for the α modes);
 4. **plan**: one or more QP solves (:meth:`~flatmpc.mpc.plans.PlanStrategy.plan`);
@@ -33,6 +35,7 @@ from .horizon import Horizon, Models, Problem
 from .plans import PlanStrategy
 from .qp import LinearMPC, MPCSolution
 from .settings import PathSettings
+from .turn_gain import TurnGain
 
 __all__ = ["MPCController"]
 
@@ -77,6 +80,8 @@ class MPCController(Controller):
     models : Models
     clock : Clock
     strategy : PlanStrategy
+    turn : TurnGain
+        The vehicle's turn-rate gain and the bank map (``settings.turn_gain``).
     wind_estimate : ndarray (2,)
         Wind used at the last step.
     last_solution : MPCSolution or None
@@ -89,7 +94,8 @@ class MPCController(Controller):
     record : dict of str → ndarray
         Per-step values the simulator stores as extras: ``wind_estimate (2,)``, the
         reference actually used, ``x_ref_used (3,)`` and ``u_ref_used (2,)``
-        (wind-aware, re-timed), and the clock's (``path_distance_m`` when re-timed).
+        (wind-aware, re-timed), ``turn_gain`` (the applied :attr:`turn` gain), and the
+        clock's (``path_distance_m`` when re-timed).
     """
 
     name = "mpc"
@@ -128,9 +134,14 @@ class MPCController(Controller):
         self.horizons: dict[int, Horizon] = {self.N: Horizon(self.problem, self.models, self.N)}
         self.clock: Clock = clock(self)
         self._known_wind = None if wind is None else wind.vector
-        self._estimator = WindEstimator(s.wind_filter_s if wind_filter_s is None else wind_filter_s)
+        self._estimator = WindEstimator(s.wind_filter_s if wind_filter_s is None else wind_filter_s,
+                                        s.gust_filter_s)
         self._zero_w = np.zeros(WIND_DIM)
+        tg = s.turn_gain            # "identify" is resolved by the runner; unresolved: 1
+        self.turn = TurnGain(float(sys_.g), None if tg == "estimate"
+                             else 1.0 if tg == "identify" else float(tg))
         self._u_prev = np.array([limits.u_min[0], 0.0])
+        self._u_plan = self._u_prev.copy()
         self._t_prev: float | None = None
         self.wind_estimate = np.zeros(WIND_DIM)
         self.last_solution: MPCSolution | None = None
@@ -159,7 +170,14 @@ class MPCController(Controller):
         hz = self.horizons.get(n)
         if hz is None:
             hz = self.horizons[n] = Horizon(self.problem, self.models, n)
+            if self.turn.k != 1.0:
+                self._bank_limits(hz)
         return hz
+
+    def _bank_limits(self, hz: Horizon) -> None:
+        """The QP's bank box and rate for the applied turn gain (:class:`TurnGain`)."""
+        bank, rate = self.turn.plan_limits(self.limits.bank, self.limits.bank_rate)
+        hz.mpc.set_input_limits(*self.problem.input_limits(hz.n, bank, rate))
 
     # --- Controller interface ------------------------------------------------------------
     def reset(self, t0: float, y0: np.ndarray, u0: np.ndarray) -> None:
@@ -167,8 +185,10 @@ class MPCController(Controller):
         y0 = np.asarray(y0, float)
         self._u_prev = np.clip(np.asarray(u0, float)[:2], self.limits.u_min, self.limits.u_max)
         self._estimator.reset(y0, self._known_wind)
+        self.turn.reset(y0)
         for hz in self.horizons.values():
             hz.reset()
+            self._bank_limits(hz)
         self.strategy.reset()
         tau = self.clock.reset(float(t0), y0)
         self._t_prev = float(t0)
@@ -182,36 +202,59 @@ class MPCController(Controller):
         if self._known_wind is None:
             self._estimator.continue_from(estimate)
 
-    def _wind(self, t: float, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
-        """``(w, w_ref, w_mod, dt)``: the estimate (or the known wind), the winds of the
-        reference and of the prediction model (zero where the settings leave them out),
-        and the time since the previous step; the models follow ``w_ref``."""
+    def _wind(self, t: float, y: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                      np.ndarray, float]:
+        """``(w, w_ref, w_mod, gust, dt)``: the mean wind estimate (or the known wind), the
+        winds of the reference and of the prediction model (zero where the settings leave
+        them out), the gust (current minus mean wind; zero for a known wind or without the
+        model's wind) and the time since the previous step; the models follow ``w_ref``."""
         s = self.settings
         dt = t - self._t_prev if self._t_prev is not None else 0.0
         self._t_prev = t
-        w = self._known_wind if self._known_wind is not None else self._estimator.update(y, dt)
+        if self._known_wind is not None:
+            w = self._known_wind
+            gust = self._zero_w
+        else:
+            est = self._estimator
+            w = est.update(y, dt)
+            gust = est.current - w if s.wind_model else self._zero_w
         self.wind_estimate = w
         w_ref = w if s.wind_reference else self._zero_w
         w_mod = w if s.wind_model else self._zero_w
         self.models.update(w_ref)
-        return w, w_ref, w_mod, dt
+        return w, w_ref, w_mod, gust, dt
 
     def step(self, t: float, y: np.ndarray) -> np.ndarray:
         """Command ``(v_a, Φ)`` for the measurement ``y = (x, y, Ψ, h, v_a, Φ)`` at ``t``."""
         t_start = time.perf_counter()
-        w, w_ref, w_mod, dt = self._wind(t, y)
+        w, w_ref, w_mod, gust, dt = self._wind(t, y)
+        turn = self.turn
+        if turn.update(y, dt):
+            for h in self.horizons.values():
+                self._bank_limits(h)
+        up = self._u_plan
+        up[0] = self._u_prev[0]
+        up[1] = turn.to_plan(float(self._u_prev[1]))
         clock = self.clock
         strategy = self.strategy
         tau = clock.advance(t, y, dt, strategy.alpha)
         hz = self.horizon(strategy.next_horizon())
         x = clock.shown_state(y)
-        sol, x_ref, u_ref, alpha = strategy.plan(hz, x, self._u_prev, tau, w_ref, w_mod)
+        w_mod = hz.model_wind(w_mod, gust)
+        sol, x_ref, u_ref, alpha = strategy.plan(hz, x, up, tau, w_ref, w_mod)
         strategy.alpha = alpha
         u = sol.u[0, :2].copy()
+        if turn.k != 1.0:              # the QP's bank → the command (within the real limits)
+            lim = self.limits
+            step = lim.bank_rate * self.Te
+            prev = float(self._u_prev[1])
+            phi = min(max(turn.to_command(float(u[1])), prev - step, -lim.bank), prev + step, lim.bank)
+            u[1] = phi
         self._u_prev = u
         self.last_solution = sol
         self.last_reference = (x_ref, u_ref)
-        rec = {"wind_estimate": w, "x_ref_used": x_ref[0], "u_ref_used": u_ref[0]}
+        rec = {"wind_estimate": w, "x_ref_used": x_ref[0], "u_ref_used": u_ref[0],
+               "turn_gain": turn.k}
         rec.update(clock.record())
         self.record = rec
         self.info = StepInfo(tau=tau, tau_c=clock.tau_c, alpha=alpha, cell=int(hz.cells[0]),  # type: ignore[index]

@@ -103,26 +103,42 @@ class Problem:
             return h[:n].copy()
         return np.concatenate([h, np.full(n - h.size, h[-1])])
 
-    def qp(self, n: int) -> LinearMPC:
-        """The QP of ``n`` stages (rate limit ``rate · Te`` on the first move and
-        ``rate · dt`` between stages; rate weight ``rate_weight / dt``)."""
-        s, lim = self.settings, self.limits
+    def input_limits(self, n: int, bank: float | None = None, bank_rate: float | None = None
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(u_min, u_max, du_first, du_stage)`` of the QP of ``n`` stages (rate limit
+        ``rate · Te`` on the first move and ``rate · dt`` between stages), with the bank
+        box and rate replaced when given (the QP's bank coordinates,
+        :class:`~flatmpc.mpc.turn_gain.TurnGain`); α's entries appended for an α input."""
+        lim = self.limits
         h = self.stage_dts(n)
-        rate = np.asarray(lim.du_max, float)
-        rw = np.asarray(s.rate_weight, float)
-        hp = h[:-1, None]                                  # time between u_{k−1} and u_k
-        R = self.R
-        u_min, u_max = np.asarray(lim.u_min, float), np.asarray(lim.u_max, float)
+        rate = np.array(lim.du_max, float)
+        u_min, u_max = np.array(lim.u_min, float), np.array(lim.u_max, float)
+        if bank is not None:
+            u_min[1], u_max[1] = -bank, bank
+        if bank_rate is not None:
+            rate[1] = bank_rate
         du_first = rate * self.Te
-        du_stage = rate * hp
-        du_w = rw / hp
-        du_w1 = rw / self.Te
+        du_stage = rate * h[:-1, None]
         if self.alpha_column is not None:
             lo, hi = self.alpha_bounds
-            R = np.append(R, float(s.alpha_weight))
             u_min, u_max = np.append(u_min, lo), np.append(u_max, hi)
             du_first = np.append(du_first, np.inf)
             du_stage = np.column_stack([du_stage, np.full(n - 1, np.inf)])
+        return u_min, u_max, du_first, du_stage
+
+    def qp(self, n: int) -> LinearMPC:
+        """The QP of ``n`` stages (limits :meth:`input_limits`; rate weight
+        ``rate_weight / dt``)."""
+        s = self.settings
+        h = self.stage_dts(n)
+        rw = np.asarray(s.rate_weight, float)
+        hp = h[:-1, None]                                  # time between u_{k−1} and u_k
+        R = self.R
+        u_min, u_max, du_first, du_stage = self.input_limits(n)
+        du_w = rw / hp
+        du_w1 = rw / self.Te
+        if self.alpha_column is not None:
+            R = np.append(R, float(s.alpha_weight))
             du_w = np.column_stack([du_w, np.zeros(n - 1)])
             du_w1 = np.append(du_w1, 0.0)
         return LinearMPC(self.n_x, self.n_qp_inputs, n, self.Q, R, u_min, u_max,
@@ -305,12 +321,26 @@ class Horizon:
         self._method = s.discretization
         self._uav = is_builtin_uav(problem.system)
         self._zero_w = np.zeros(WIND_DIM)
+        tg = float(s.gust_decay_s)
+        self._gust_decay = np.exp(-self.offsets[:-1] / tg)[:, None] if tg > 0 else None
+        self._w_stage = np.empty((n, WIND_DIM))
 
     def reset(self) -> None:
         """Forget the plan, the warm start and the selected cells (start of a run)."""
         self.mpc.reset()
         self.cells = None
         self._key = None
+
+    def model_wind(self, mean: np.ndarray, gust: np.ndarray) -> np.ndarray:
+        """The prediction model's wind: ``mean (2,)`` without a gust (or with
+        ``gust_decay_s = 0``), else per stage ``(n, 2)``, ``mean + gust e^{−t_k/gust_decay_s}``
+        with ``t_k`` the start of stage ``k``."""
+        if self._gust_decay is None or not (gust[0] != 0.0 or gust[1] != 0.0):
+            return mean
+        w = self._w_stage
+        np.multiply(self._gust_decay, gust, out=w)
+        w += mean
+        return w
 
     def reference(self, tau: float, alpha: float, w_ref: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The stages' reference at ``τ + α t_s`` under ``w_ref`` (:meth:`Models.reference`)."""
@@ -356,14 +386,15 @@ class Horizon:
     def f_d(self, x: np.ndarray, u: np.ndarray, w: np.ndarray,
             u_end: np.ndarray | None = None) -> np.ndarray:
         """``f^d`` of every stage with its own step, ``x (..., n, n_x)`` → ``(..., n, n_x)``
-        (input ramped to ``u_end`` when given)."""
+        (input ramped to ``u_end`` when given; wind ``w`` (2,) or per stage (n, 2))."""
         sys_ = self.problem.system
-        d = w if (w[0] != 0.0 or w[1] != 0.0) else None
+        d = w if np.any(w != 0.0) else None
         if self._uav:                           # closed form of the built-in UAV
             return closed_form_step(sys_, x, u, self.h, self._method, d, u_end)  # type: ignore[arg-type]
         out = np.empty(x.shape)
         for dt, ks in self.groups:
-            out[..., ks, :] = discretize(sys_, x[..., ks, :], u[..., ks, :], dt, self._method, d,
+            dk = d[ks] if d is not None and d.ndim == 2 else d
+            out[..., ks, :] = discretize(sys_, x[..., ks, :], u[..., ks, :], dt, self._method, dk,
                                          None if u_end is None else u_end[..., ks, :])
         return out
 
@@ -389,8 +420,10 @@ class Horizon:
         for dt, ks in self.groups:
             tab = m.tables[dt]
             ck = cells[ks]                                          # type: ignore[index]
+            dw = w_mod - tab.wind
+            dw = dw[ks] if dw.ndim == 2 else dw
             dd[ks] = (tab.d[ck] + tab.branch_shift(ck, x_ref[ks])
-                      + tab.E[ck] @ (w_mod - tab.wind))
+                      + (tab.E[ck] @ dw[..., None])[..., 0])
         if self.problem.alpha_column is not None:
             # the QP adds B2 · α^j (α^j = 1, the α input's reference) to the cell's model:
             # take it out of d so that α = 1 is the tracking model (8.13)
@@ -410,8 +443,8 @@ class Horizon:
             Previous command (cell selection, rate limit).
         x_ref, u_ref : ndarray (n + 1, n_x), (n + 1, n_u)
             The stages' reference.
-        w_mod : ndarray (2,)
-            Wind of the prediction model.
+        w_mod : ndarray (2,) or (n, 2)
+            Wind of the prediction model (:meth:`model_wind`).
         u_qp, u_prev_qp : ndarray, optional
             Input reference ``(n, n_qp_inputs)`` and previous input of the QP when it has
             inputs beyond the model's (α); default ``u_ref[:n]`` and ``u_prev``.

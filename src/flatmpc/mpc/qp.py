@@ -456,6 +456,26 @@ class LinearMPC:
         self._negA = np.empty((max(N - 1, 0), nx, nx))
         self._negB = np.empty((N, nx, nu))
 
+    def set_input_limits(self, u_min: Any, u_max: Any, du_first: Any, du_stage: Any) -> None:
+        """Replace the input box and the rate limits (e.g. after a change of the input's
+        coordinates); they take effect at the next :meth:`solve`.
+
+        The arguments are those of the constructor; the inputs with a rate limit between
+        stages (finite ``du_stage``) must stay the same.
+        """
+        nu, N = self.n_u, self.N
+        lo = _vecarg("u_min", u_min, nu)
+        hi = _vecarg("u_max", u_max, nu)
+        if np.any(lo > hi):
+            raise ScenarioError(f"u_min, u_max: expected u_min <= u_max, got {lo.tolist()}, {hi.tolist()}")
+        first = _vecarg("du_first", du_first, nu, allow_inf=True, default=np.inf, lo=0.0)
+        stage = _stagearg("du_stage", du_stage, max(N - 1, 0), nu, allow_inf=True, default=np.inf)
+        if not np.array_equal(np.flatnonzero(np.any(np.isfinite(stage), axis=0)), self._rate_idx):
+            raise ScenarioError("du_stage: the inputs with a rate limit cannot change after set-up")
+        self.u_min, self.u_max, self.du_first, self.du_stage = lo, hi, first, stage
+        self._neg_ds = np.maximum(-stage[:, self._rate_idx], -_INF)
+        self._pos_ds = np.minimum(stage[:, self._rate_idx], _INF)
+
     # --- state -------------------------------------------------------------------------------
     def reset(self) -> None:
         """Forget the previous plan and warm start (start of a run)."""
