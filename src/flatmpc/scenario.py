@@ -182,7 +182,8 @@ class ControllerSettings:
         that keeps the wind-aware airspeed within its limits, see
         :class:`flatmpc.mpc.WindTiming`) or ``"nominal"`` (``τ = t``, the chapter).
     n_lin : int
-        Number of linearization points ``N_l`` along the reference.
+        Number of linearization points ``N_l`` along the reference (100: a cell change, which
+        makes OSQP re-factor its KKT matrix, about every 1.5 s on the paper path).
     model : str
         ``"single"`` (the chapter: one Voronoi cell over the horizon) or
         ``"time-varying"`` (each stage uses its own reference point's cell).
@@ -239,6 +240,11 @@ class ControllerSettings:
         controller built directly, without the runner, takes 1); ``"estimate"``: least
         squares in flight (biased low, to 0.8–0.87, in moderate turbulence); a number fixes
         it; 1 is the chapter's coordinated turn (no map).
+    wind_tol : float
+        The linearization tables and the wind-feasible timing are rebuilt along the
+        wind-aware reference when the mean wind estimate moved more than this from theirs
+        [m/s] (a rebuild costs ~2.5 ms; the reference itself always flies the current
+        estimate).
     """
 
     Te: float = 0.01
@@ -252,7 +258,7 @@ class ControllerSettings:
     wind_model: bool = True
     wind_reference: bool = True
     timing: str = "wind-feasible"
-    n_lin: int = 200
+    n_lin: int = 100
     model: str = "single"
     discretization: str = "rk4"
     affine: str = "reference"
@@ -266,6 +272,7 @@ class ControllerSettings:
     gust_filter_s: float = 0.1
     gust_decay_s: float = 6.0
     turn_gain: str | float = "identify"
+    wind_tol: float = 0.5
 
     def __post_init__(self) -> None:
         _num("controller.Te", self.Te, lo=0.0, lo_open=True)
@@ -330,6 +337,7 @@ class ControllerSettings:
         _num("controller.wind_filter_s", self.wind_filter_s, lo=0.0, lo_open=True)
         _num("controller.gust_filter_s", self.gust_filter_s, lo=0.0, lo_open=True)
         _num("controller.gust_decay_s", self.gust_decay_s, lo=0.0)
+        _num("controller.wind_tol", self.wind_tol, lo=0.0)
         tg = self.turn_gain
         if tg not in ("identify", "estimate"):
             if isinstance(tg, bool) or not isinstance(tg, (int, float)) or not 0.5 <= tg <= 2.0:

@@ -69,8 +69,9 @@ class MPCController(Controller):
         :class:`~flatmpc.wind_estimator.WindEstimator` from the measurements.
     wind_filter_s : float, optional
         Time constant of the wind estimator [s]; default ``settings.wind_filter_s``.
-    wind_tol : float
-        Wind change that rebuilds the linearization tables [m/s].
+    wind_tol : float, optional
+        Wind change that rebuilds the linearization tables [m/s]; default
+        ``settings.wind_tol``.
     osqp_settings : dict, optional
         Overrides of :data:`~flatmpc.mpc.qp.DEFAULT_OSQP`.
 
@@ -108,7 +109,7 @@ class MPCController(Controller):
                  settings: ControllerSettings | None = None, path: PathSettings | None = None,
                  *, clock: ClockFactory | None = None, plan: type[PlanStrategy] | None = None,
                  wind: Wind | None = None,
-                 wind_filter_s: float | None = None, wind_tol: float = 0.2,
+                 wind_filter_s: float | None = None, wind_tol: float | None = None,
                  osqp_settings: dict[str, Any] | None = None) -> None:
         self.trajectory = trajectory
         self.limits = limits = Limits() if limits is None else limits
@@ -127,7 +128,7 @@ class MPCController(Controller):
                                 f"model, got n_x={sys_.n_x}, n_u={sys_.n_u}")
         self.problem = Problem(sys_, limits, s, alpha_column=p.b2_form if plan.alpha_input else None,
                                osqp_settings=osqp_settings)
-        self.models = Models(trajectory, self.problem, wind_tol)
+        self.models = Models(trajectory, self.problem, s.wind_tol if wind_tol is None else wind_tol)
         self.Te = self.problem.Te
         self.N = self.problem.N
         self.strategy = plan(self.problem, p)

@@ -380,7 +380,7 @@ class Horizon:
         if not self._riccati:
             return True, None
         last = m.tables[float(self.h[-1])]
-        self.P = last.terminal_costs(self.problem.Q, self.problem.R)[cells[-1]]
+        self.P = last.terminal_cost(self.problem.Q, self.problem.R, int(cells[-1]))
         return True, self.P
 
     def f_d(self, x: np.ndarray, u: np.ndarray, w: np.ndarray,

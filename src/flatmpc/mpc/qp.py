@@ -58,9 +58,9 @@ __all__ = ["DEFAULT_OSQP", "LinearMPC", "MPCSolution", "SOLVED_STATUSES"]
 #: OSQP settings used unless overridden (deviation variables: absolute tolerances in m, rad).
 DEFAULT_OSQP: dict[str, Any] = {
     "verbose": False,
-    "eps_abs": 1e-5,
-    "eps_rel": 1e-5,
-    "max_iter": 400,
+    "eps_abs": 1e-4,
+    "eps_rel": 1e-4,
+    "max_iter": 150,
     "polishing": False,
     "warm_starting": True,
     "adaptive_rho": True,
