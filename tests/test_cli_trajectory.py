@@ -59,3 +59,18 @@ def test_trim_json(capsys):
     assert {"alpha", "theta", "elevator", "aileron", "rudder", "throttle", "residual"} <= set(out)
     assert out["residual"] < 1e-8 and 0.0 <= out["throttle"] <= 1.0
     assert abs(out["alpha"] - 0.05) < 0.01
+
+
+def test_version_and_a_closed_pipe():
+    """``flatmpc --version`` answers; a reader that goes away (``| head``) costs no
+    traceback (it used to end in BrokenPipeError)."""
+    r = subprocess.run([sys.executable, "-m", "flatmpc.cli", "--version"], capture_output=True,
+                       text=True)
+    assert r.returncode == 0 and r.stdout.startswith("flatmpc ")
+    p = subprocess.Popen([sys.executable, "-m", "flatmpc.cli", "trajectory", "paper", "--json"],
+                         stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    p.stdout.close()                                   # gone before the summary is written
+    err = p.stderr.read().decode()
+    p.stderr.close()
+    assert p.wait() == 1
+    assert "Traceback" not in err and "BrokenPipe" not in err, err

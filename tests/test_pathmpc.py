@@ -308,3 +308,5 @@ def test_paper_flight_path_beats_tracking_and_the_far_start_converges(paper_scen
     assert miss.max() <= WAYPOINT_MISS_M
     k_pass = [int(np.argmin(np.hypot(*(res.y[:, :2] - w).T))) for w in wp[ahead]]
     assert np.all(np.diff(k_pass) > 0)                   # in order
+    # the waypoints before the join are not flown: completed, and says so
+    assert m.waypoints_skipped == int(np.sum(np.asarray(m.waypoint_miss_m) > 50.0)) >= 2

@@ -13,6 +13,10 @@ All distances are horizontal (north, east) in metres; positions are the measurem
     through the recorded positions (point-to-segment distances, exact).
 ``max_waypoint_miss_m``
     The largest of them.
+``waypoints_skipped``
+    How many waypoints the flight missed by more than :data:`SKIP_RADIUS_M` (50 m): not
+    flown, e.g. those before the point where a far start joins the path by (8.20). A
+    run can be ``completed`` and still have skipped waypoints.
 ``path_error_rms_m``, ``path_error_max_m``
     Root mean square and maximum over the recorded positions of the distance to the
     nearest point of the reference path ``{z(τ) : τ ∈ [t0, tf]}`` continued past its end
@@ -73,6 +77,8 @@ __all__ = [
     "polyline_distance",
 ]
 
+#: A waypoint missed by more than this is counted in ``waypoints_skipped`` [m].
+SKIP_RADIUS_M = 50.0
 #: Radius around the last waypoint within which a run that reached the end is completed [m].
 COMPLETION_RADIUS_M = 50.0
 
@@ -103,6 +109,7 @@ class Metrics:
     altitude_error_max_m: float = 0.0
     solver_unconverged: int = 0
     retimings: int = 0
+    waypoints_skipped: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-able dict."""
@@ -279,6 +286,7 @@ def compute_metrics(result: SimResult, trajectory: Trajectory, limits: Limits,
         end=result.end,
         waypoint_miss_m=[float(v) for v in miss],
         max_waypoint_miss_m=float(miss.max()) if miss.size else 0.0,
+        waypoints_skipped=int(np.sum(miss > SKIP_RADIUS_M)),
         path_error_rms_m=float(np.sqrt(np.mean(dpath ** 2))),
         path_error_max_m=float(dpath.max()),
         tracking_error_rms_m=float(np.sqrt(np.mean(dtrack ** 2))),

@@ -46,6 +46,7 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.interpolate import BSpline
@@ -474,6 +475,14 @@ def plan(mission: Mission, limits: Limits = Limits(), settings: PlannerSettings 
         No time allocation meets every limit; the message names the limit, the nearest
         waypoint and the excess.
     """
+    # the planner's matrices are small: multi-threaded BLAS only adds contention (measured
+    # 10-100x slower planning on a busy 2-core machine); limited here, not at import
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _plan(mission, limits, settings, start_flags)
+
+
+def _plan(mission: Mission, limits: Limits, settings: PlannerSettings,
+          start_flags: np.ndarray | None) -> Plan:
     t_start = time.perf_counter()
     points = np.vstack([mission.start[None, :2], mission.waypoints[:, :2]])
     _validate(points)

@@ -160,7 +160,9 @@ def run(args: argparse.Namespace) -> int:
               f"{'completed' if met.completed else 'NOT completed (' + met.end + ')'} in "
               f"{met.flight_time_s:.1f} s; path error rms {met.path_error_rms_m:.3g} m "
               f"(max {met.path_error_max_m:.3g}), tracking rms {met.tracking_error_rms_m:.3g} m, "
-              f"max waypoint miss {met.max_waypoint_miss_m:.3g} m; solve median "
+              f"max waypoint miss {met.max_waypoint_miss_m:.3g} m"
+              f"{f' ({met.waypoints_skipped} waypoints skipped)' if met.waypoints_skipped else ''}"
+              f"; solve median "
               f"{met.solve_ms_median:.3f} ms, p99 {met.solve_ms_p99:.3f} ms, "
               f"{met.solver_failures} failures; wall {met.wall_s:.1f} s")
         if args.out:
