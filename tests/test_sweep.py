@@ -418,3 +418,25 @@ def test_report_of_a_partial_table_says_so(small_spec, short_ref, serial_rows, t
     md = write_report(tmp_path, small_spec, short_ref, rows, resimulate=False).read_text()
     assert "3 of 4 in the table" in md and "incomplete" in md
     assert Path(tmp_path / "error_vs_wind.png").exists()
+
+
+def test_unreachable_scheduler_fails_fast_and_writes_nothing(small_spec, short_ref, tmp_path):
+    """A Dask address where nothing listens is refused in a few seconds (it took 20 s),
+    before the output folder is touched."""
+    import socket
+    import time
+
+    from flatmpc.errors import SweepError
+
+    with socket.socket() as s:                  # a free port, closed again: nothing listens
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    out = tmp_path / "out"
+    t0 = time.perf_counter()
+    with pytest.raises(SweepError, match="cannot connect") as e:
+        S.run_sweep(small_spec, out, trajectory=short_ref, scheduler=f"tcp://127.0.0.1:{port}")
+    assert e.value.field == "scheduler"
+    assert time.perf_counter() - t0 < 5.0
+    assert not out.exists() or not any(out.iterdir())
+    with pytest.raises(SweepError, match="tcp://HOST:PORT"):
+        S.run_sweep(small_spec, out, trajectory=short_ref, scheduler="no-port-here")

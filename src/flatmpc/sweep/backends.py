@@ -21,6 +21,7 @@ name.
 
 from __future__ import annotations
 
+import socket
 from collections.abc import Iterator, Sequence
 from typing import Any
 
@@ -99,6 +100,36 @@ def _local_pool(runs: Sequence[Run], payload: Payload,
                 yield futs[f], e
     finally:
         ex.shutdown(wait=False, cancel_futures=True)
+
+
+def check_scheduler(scheduler: Any, timeout_s: float = 3.0) -> None:
+    """Fail fast, before any output is written, if the Dask scheduler cannot be used.
+
+    ``scheduler`` is an address (``tcp://host:port`` or ``host:port``; a TCP connection is
+    opened and closed within ``timeout_s``) or a ``distributed.Client`` (accepted as is).
+
+    Raises
+    ------
+    SweepError
+        With ``field = "scheduler"``: Dask distributed is not installed, the address is
+        malformed, or nothing answers there.
+    """
+    try:
+        from distributed import Client
+    except ImportError:
+        raise SweepError("scheduler", "Dask distributed is not installed "
+                                      "(pip install 'flatmpc[cluster]')") from None
+    if isinstance(scheduler, Client):
+        return
+    addr = str(scheduler)
+    hostport = addr.split("://", 1)[1] if "://" in addr else addr
+    host, _, port = hostport.rpartition(":")
+    if not host or not port.isdigit():
+        raise SweepError("scheduler", f"expected an address tcp://HOST:PORT, got {addr!r}")
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=timeout_s).close()
+    except OSError as e:
+        raise SweepError("scheduler", f"cannot connect to {addr!r} ({e})") from None
 
 
 def _dask(runs: Sequence[Run], payload: Payload, scheduler: Any,

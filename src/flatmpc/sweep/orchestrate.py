@@ -12,7 +12,7 @@ from typing import Any
 
 from ..errors import SweepError
 from ..trajectory import Trajectory
-from .backends import _dask, _local_pool, _serial
+from .backends import _dask, _local_pool, _serial, check_scheduler
 from .flight import _one_line
 from .spec import SweepSpec, expand_runs, plan_reference
 from .table import RunTable
@@ -149,6 +149,8 @@ def run_sweep(spec: SweepSpec, out_dir: str | os.PathLike[str], *,
     runs = expand_runs(spec, traj)
     ids = {r.run_id for r in runs}
     payload = (spec.scenario, traj.to_dict())
+    if scheduler is not None:
+        check_scheduler(scheduler)          # before anything is written to out_dir
     table = RunTable(Path(out_dir) / "runs.csv", drop_failed=retry_failed)
     with table:
         done_ids = table.done & ids
