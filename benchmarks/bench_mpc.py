@@ -196,11 +196,10 @@ def bench_nmpc(traj, limits: Limits, settings: ControllerSettings, n_steps: int)
 
 
 # --------------------------------------------------------------------------- study
-LITERAL = {"prediction_dt": 0.01, "terminal": "none", "wind_model": False, "wind_reference": False,
-           "timing": "nominal", "affine": "cell", "discretization": "euler", "model": "single",
-           "rate_weight": (0.0, 0.0)}
+#: The row "literal" flies the ``paper-literal`` scenario's own controller settings.
+LITERAL = "paper-literal"
 ABLATIONS = [("default", {}), ("literal (paper-literal)", LITERAL),
-             ("prediction_dt = Te = 0.01 s", {"prediction_dt": 0.01}),
+             ("prediction_dt = Te = 0.01 s (0.2 s horizon)", {"prediction_dt": 0.01}),
              ("prediction_dt = 0.1 s", {"prediction_dt": 0.1}),
              ("prediction_dt = 0.25 s", {"prediction_dt": 0.25}),
              ("prediction_dt = 1.0 s", {"prediction_dt": 1.0}),
@@ -216,7 +215,10 @@ ABLATIONS = [("default", {}), ("literal (paper-literal)", LITERAL),
              ("rate_weight = (1e6, 1e5)", {"rate_weight": (1e6, 1e5)}),
              ("rate_penalty = absolute", {"rate_penalty": "absolute"}),
              ("reference_input = hold", {"reference_input": "hold"}),
-             ("n_lin = 50", {"n_lin": 50}), ("n_lin = 1000", {"n_lin": 1000})]
+             ("n_lin = 50", {"n_lin": 50}), ("n_lin = 200", {"n_lin": 200}),
+             ("n_lin = 1000", {"n_lin": 1000}),
+             ("gust_decay_s = 0 (mean wind in the model)", {"gust_decay_s": 0.0}),
+             ("tracking_retime = inf", {"tracking_retime": float("inf")})]
 
 
 def study(sc, traj) -> None:
@@ -225,8 +227,9 @@ def study(sc, traj) -> None:
           f"{'track rms':>9s} {'wp miss':>8s} {'rate':>5s} {'box':>5s}")
     for wind in (Wind.from_meteo(5.0, np.pi / 2), Wind()):
         for label, change in ABLATIONS:
-            s = sc.with_(controller=dataclasses.replace(sc.controller, **change),
-                         simulation=dataclasses.replace(sc.simulation, wind=wind))
+            cs = (load_scenario(change).controller if isinstance(change, str)
+                  else dataclasses.replace(sc.controller, **change))
+            s = sc.with_(controller=cs, simulation=dataclasses.replace(sc.simulation, wind=wind))
             _, m = run_case(s, traj)
             print(f"{label:38s} {('5@90' if wind.speed else 'none'):>10s} {m.completed!s:>5s} "
                   f"{_m(m.path_error_rms_m):>9s} {_m(m.path_error_max_m):>9s} "

@@ -2,10 +2,14 @@
 and on the 3-DOF plant from a ring of starts off the path with several headings.
 
 Prints, per class of flights and mode, the completion rate, the median and p95 of
-``path_error_rms_m`` and the worst waypoint miss, as a Markdown table.
+``path_error_rms_m``, the worst waypoint miss, and for the starts off the path the worst
+miss of the waypoints after the capture and the median time to capture, as a Markdown
+table. The ring of starts is 50, 150 and 300 m outside the paper loop from its point at
+40 s (:func:`ring_start`; the start is that far from the whole path).
 
     python benchmarks/bench_robust.py [--jobs 2] [--modes path,tracking,l1]
-        [--directions 0,90,180,270] [--seeds 0] [--headings 0,90,180,270] [--out FILE.json]
+        [--directions 0,90,180,270] [--seeds 0] [--headings 0,90,180,270]
+        [--only all|6dof|3dof] [--out FILE.json]
 
 The full grid of issue 13 (8 directions, 3 seeds) is ``--directions 0,45,90,135,180,225,270,315
 --seeds 0,1,2 --headings 0,45,90,135,180,225,270,315``.
@@ -40,19 +44,64 @@ def _fly(case: dict) -> dict:
         traj = plan(sc.mission, sc.limits, sc.planner).trajectory
         start = heading = None
         if case.get("offset") is not None:
-            t = np.array([20.0])
-            z, zd = traj.flat(t)[0], traj.flat(t, 1)[0]
-            n = np.array([-zd[1], zd[0]]) / math.hypot(*zd)      # left of the path
-            start = np.array([*(z + case["offset"] * n), traj.altitude])
+            start = ring_start(traj, case["offset"])
             heading = math.radians(case["heading"])
         t0 = time.perf_counter()
-        _, m = run_case(sc, traj, case["mode"], start, heading)
-    return {**case, **m.to_dict(), "wall": time.perf_counter() - t0}
+        res, m = run_case(sc, traj, case["mode"], start, heading)
+        wall = time.perf_counter() - t0
+        extra = {}
+        if start is not None:
+            extra = after_capture(traj, res, m)
+    return {**case, **m.to_dict(), **extra, "wall": wall}
+
+
+#: Virtual time of the path point the ring of starts is placed around [s]: on the top leg
+#: (waypoints 1 → 2), where a start up to 300 m outside the loop is that far from the
+#: whole path (at 20 s, 300 m out is 263 m from the last leg, which crosses the first).
+RING_T = 40.0
+
+
+def ring_start(traj, offset: float) -> np.ndarray:
+    """The start ``offset`` m outside the paper loop (right of the direction of travel) of
+    the path point at :data:`RING_T`; checked to be ``offset`` from the whole path."""
+    from flatmpc.pathfollow import ClosestPoint
+
+    t = np.array([RING_T])
+    z, zd = traj.flat(t)[0], traj.flat(t, 1)[0]
+    n = np.array([-zd[1], zd[0]]) / math.hypot(*zd)      # right of travel: outside the loop
+    p = z + offset * n
+    cp = ClosestPoint(traj)
+    cp.reset(p)
+    if abs(cp.distance - offset) > 1.0:
+        raise RuntimeError(f"ring start {offset} m: nearest path point {cp.distance:.0f} m away")
+    return np.array([*p, traj.altitude])
+
+
+def after_capture(traj, res, m) -> dict:
+    """When the vehicle joined the path (the first time it is within 2 m of it for the
+    next 10 s), and the worst miss of the waypoints the reference reaches after that."""
+    from flatmpc.metrics import path_distance
+
+    d = path_distance(traj, res.y[:, :2], extend_end=True)
+    k = int(round(10.0 / res.Te))
+    cap = None
+    for i in np.flatnonzero(d < 2.0):
+        if d[i:i + k].max() < 2.0:
+            cap = i
+            break
+    if cap is None:
+        return {"capture_s": math.nan, "late_miss_m": math.inf, "late_waypoints": 0}
+    wt = np.asarray(traj.waypoint_times)[1:]
+    late = np.asarray(m.waypoint_miss_m)[wt > res.tau[cap]]
+    return {"capture_s": float(res.t[cap] - res.t[0]),
+            "late_miss_m": float(late.max()) if late.size else 0.0,
+            "late_waypoints": int(late.size)}
 
 
 def _table(rows: list[dict]) -> str:
     out = ["| class | mode | flights | completed | path rms median [m] | path rms p95 [m] "
-           "| worst waypoint miss [m] | step p99 max [ms] |", "|---|---|---|---|---|---|---|---|"]
+           "| worst waypoint miss [m] | worst miss after capture [m] | capture median [s] "
+           "| step p99 max [ms] |", "|---|---|---|---|---|---|---|---|---|---|"]
     classes: dict[str, list[dict]] = {}
     for r in rows:
         classes.setdefault(r["class"], []).append(r)
@@ -60,9 +109,13 @@ def _table(rows: list[dict]) -> str:
         for mode in dict.fromkeys(r["mode"] for r in rs):
             g = [r for r in rs if r["mode"] == mode]
             e = np.array([r["path_error_rms_m"] for r in g])
+            late = [r["late_miss_m"] for r in g if "late_miss_m" in r]
+            cap = [r["capture_s"] for r in g if "capture_s" in r]
+            after = (f"{max(late):.3g} | {np.nanmedian(cap):.0f}" if late and np.isfinite(cap).any()
+                     else f"{max(late):.3g} | –" if late else "– | –")
             out.append(f"| {cl} | {mode} | {len(g)} | {sum(r['completed'] for r in g)}/{len(g)} "
                        f"| {np.median(e):.3g} | {np.percentile(e, 95):.3g} "
-                       f"| {max(r['max_waypoint_miss_m'] for r in g):.3g} "
+                       f"| {max(r['max_waypoint_miss_m'] for r in g):.3g} | {after} "
                        f"| {max(r['solve_ms_p99'] for r in g):.2f} |")
     return "\n".join(out)
 
@@ -75,12 +128,14 @@ def main() -> None:
     ap.add_argument("--seeds", default="0")
     ap.add_argument("--headings", default="0,90,180,270")
     ap.add_argument("--out", default=None)
+    ap.add_argument("--only", choices=("all", "6dof", "3dof"), default="all",
+                    help="fly only the 6-DOF turbulence grid or only the 3-DOF ring of starts")
     a = ap.parse_args()
     modes = a.modes.split(",")
     dirs = [float(v) for v in a.directions.split(",")]
     seeds = [int(v) for v in a.seeds.split(",")]
     cases = []
-    for gusts in ("light", "moderate"):
+    for gusts in (("light", "moderate") if a.only != "3dof" else ()):
         for speed in (0.0, 4.0, 8.0):
             for d in (dirs if speed else [0.0]):
                 for seed in seeds:
@@ -88,7 +143,7 @@ def main() -> None:
                         cases.append({"class": f"6dof, {speed:g} m/s, {gusts}", "plant": "6dof",
                                       "gusts": gusts, "seed": seed, "wind": speed, "from": d,
                                       "mode": mode})
-    for off in (50.0, 150.0, 300.0):
+    for off in ((50.0, 150.0, 300.0) if a.only != "6dof" else ()):
         for hd in (float(v) for v in a.headings.split(",")):
             for mode in modes:
                 cases.append({"class": f"3dof, start {off:g} m off", "plant": "3dof",

@@ -143,6 +143,11 @@ class SensorFaults(Plant):
         return y
 
 
+def _forwarded(name: str, doc: str) -> property:
+    """A read-only property returning the wrapped controller's attribute ``name``."""
+    return property(lambda self: getattr(self._inner, name), doc=doc)
+
+
 class MeasurementGuard(Controller):
     """Reject non-finite or out-of-range measurements before they reach ``controller``.
 
@@ -213,30 +218,12 @@ class MeasurementGuard(Controller):
     def carry_wind(self, estimate: np.ndarray) -> None:
         self._inner.carry_wind(estimate)
 
-    @property
-    def references(self) -> Any:
-        """The replanning controller's references (``replans`` only)."""
-        return self._inner.references  # type: ignore[attr-defined]
-
-    @property
-    def trajectory(self) -> Any:
-        """The replanning controller's current reference (``replans`` only)."""
-        return self._inner.trajectory  # type: ignore[attr-defined]
-
-    @property
-    def reference_index(self) -> int:
-        """Index of the reference flown at the last step (``replans`` only)."""
-        return self._inner.reference_index  # type: ignore[attr-defined]
-
-    @property
-    def time_offset(self) -> float:
-        """Absolute time of the current reference's start (``replans`` only)."""
-        return self._inner.time_offset  # type: ignore[attr-defined]
-
-    @property
-    def switches(self) -> Any:
-        """The replanning controller's switches (``replans`` only)."""
-        return self._inner.switches  # type: ignore[attr-defined]
+    # a replanning controller's own interface (``replans`` only)
+    references = _forwarded("references", "The replanning controller's references.")
+    trajectory = _forwarded("trajectory", "The replanning controller's current reference.")
+    reference_index = _forwarded("reference_index", "Index of the reference flown at the last step.")
+    time_offset = _forwarded("time_offset", "Absolute time of the current reference's start [s].")
+    switches = _forwarded("switches", "The replanning controller's switches.")
 
     @property
     def controller(self) -> Controller:
