@@ -119,9 +119,9 @@ def main() -> int:
     note = (f"\n\n{len(jobs)} runs of `flatmpc simulate <scenario> --mode <mode> --wind <wind> "
             f"--json` (3-DOF plant; start on the reference unless given; the built-in scenarios "
             f"with `margin_s = {args.margin:g}`), {args.jobs} at a time, "
-            f"{time.perf_counter() - t0:.0f} s. `solve_ms_median`: the QP of the step for "
-            f"`tracking`; the whole step (re-timing (8.20), references, models and every QP "
-            f"solve) for `path`, `speed`, `speed-linear`; the guidance law for `l1`.")
+            f"{time.perf_counter() - t0:.0f} s. `solve_ms_median`: the whole controller step "
+            f"(wind estimate, clock, references, models and every QP solve) for the MPC "
+            f"modes; the guidance law for `l1`.")
     print(text + note)
     if args.out is not None:
         args.out.write_text(text + note + "\n")
