@@ -76,18 +76,14 @@ class Start:
         where = f"start {self.name!r}"
         if self.position is not None and self.offset is not None:
             raise SweepError(_FIELD, f"{where}: give a position or an offset, not both")
-        if self.position is not None:
-            p = tuple(float(v) for v in self.position)
-            if len(p) != 3 or not all(math.isfinite(v) for v in p):
-                raise SweepError(_FIELD, f"{where}: position: expected 3 finite numbers, "
-                                         f"got {self.position!r}")
-            object.__setattr__(self, "position", p)
-        if self.offset is not None:
-            o = tuple(float(v) for v in self.offset)
-            if len(o) != 2 or not all(math.isfinite(v) for v in o):
-                raise SweepError(_FIELD, f"{where}: offset: expected 2 finite numbers, "
-                                         f"got {self.offset!r}")
-            object.__setattr__(self, "offset", o)
+        for attr, n in (("position", 3), ("offset", 2)):
+            v = getattr(self, attr)
+            if v is None:
+                continue
+            t = tuple(float(x) for x in v)
+            if len(t) != n or not all(math.isfinite(x) for x in t):
+                raise SweepError(_FIELD, f"{where}: {attr}: expected {n} finite numbers, got {v!r}")
+            object.__setattr__(self, attr, t)
         if self.heading_deg is not None:
             h = self.heading_deg
             if isinstance(h, bool) or not isinstance(h, (int, float)) or not math.isfinite(h):
