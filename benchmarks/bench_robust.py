@@ -9,7 +9,8 @@ table. The ring of starts is 50, 150 and 300 m outside the paper loop from its p
 
     python benchmarks/bench_robust.py [--jobs 2] [--modes path,tracking,l1]
         [--directions 0,90,180,270] [--seeds 0] [--headings 0,90,180,270]
-        [--only all|6dof|3dof] [--out FILE.json]
+        [--only all|6dof|3dof] [--speeds 0,4,8] [--gusts light,moderate]
+        [--offsets 50,150,300] [--out FILE.json]
 
 The full grid of issue 13 (8 directions, 3 seeds) is ``--directions 0,45,90,135,180,225,270,315
 --seeds 0,1,2 --headings 0,45,90,135,180,225,270,315``.
@@ -130,20 +131,23 @@ def main() -> None:
     ap.add_argument("--out", default=None)
     ap.add_argument("--only", choices=("all", "6dof", "3dof"), default="all",
                     help="fly only the 6-DOF turbulence grid or only the 3-DOF ring of starts")
+    ap.add_argument("--speeds", default="0,4,8", help="6-DOF wind speeds [m/s]")
+    ap.add_argument("--gusts", default="light,moderate", help="6-DOF turbulence classes")
+    ap.add_argument("--offsets", default="50,150,300", help="3-DOF distances of the starts [m]")
     a = ap.parse_args()
     modes = a.modes.split(",")
     dirs = [float(v) for v in a.directions.split(",")]
     seeds = [int(v) for v in a.seeds.split(",")]
     cases = []
-    for gusts in (("light", "moderate") if a.only != "3dof" else ()):
-        for speed in (0.0, 4.0, 8.0):
+    for gusts in (a.gusts.split(",") if a.only != "3dof" else ()):
+        for speed in (float(v) for v in a.speeds.split(",")):
             for d in (dirs if speed else [0.0]):
                 for seed in seeds:
                     for mode in modes:
                         cases.append({"class": f"6dof, {speed:g} m/s, {gusts}", "plant": "6dof",
                                       "gusts": gusts, "seed": seed, "wind": speed, "from": d,
                                       "mode": mode})
-    for off in ((50.0, 150.0, 300.0) if a.only != "6dof" else ()):
+    for off in ((float(v) for v in a.offsets.split(",")) if a.only != "6dof" else ()):
         for hd in (float(v) for v in a.headings.split(",")):
             for mode in modes:
                 cases.append({"class": f"3dof, start {off:g} m off", "plant": "3dof",

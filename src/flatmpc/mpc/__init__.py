@@ -10,6 +10,8 @@ module             concept
                    Voronoi cells (8.15)–(8.17), and a horizon that discretises and solves
 :mod:`.clock`      how the virtual time advances: nominal, or re-timed by (8.20)
 :mod:`.plans`      how a step chooses its plan: α = 1, α search (8.22), α input (8.23)–(8.34)
+:mod:`.turn_gain`  the vehicle's turn-rate gain (identified or estimated) and the bank map
+:mod:`.settings`   the path-following settings (re-timing window, capture, α search)
 :mod:`.controller` the one controller: wind → clock → horizon → plan → record
 :mod:`.modes`      the modes as configurations (a clock and a plan strategy)
 =================  ======================================================================
@@ -33,6 +35,7 @@ from .plans import FixedSpeed, PlanResult, PlanStrategy, SpeedInput, SpeedSearch
 from .qp import DEFAULT_OSQP, SOLVED_STATUSES, LinearMPC, MPCSolution
 from .reference import ReferenceSampler, WindTiming, controller_sampler, retime_flags
 from .settings import PathSettings
+from .turn_gain import TurnGain, identify_turn_gain
 from ..wind_estimator import WindEstimator
 
 __all__ = [
@@ -58,6 +61,7 @@ __all__ = [
     "SpeedMPC",
     "SpeedSearch",
     "TrackingMPC",
+    "TurnGain",
     "WindEstimator",
     "WindTiming",
     "controller_sampler",
@@ -66,5 +70,6 @@ __all__ = [
     "make_speed",
     "make_speed_linear",
     "make_tracking",
+    "identify_turn_gain",
     "retime_flags",
 ]

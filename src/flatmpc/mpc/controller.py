@@ -9,10 +9,12 @@ is this controller with a clock (:mod:`flatmpc.mpc.clock`) and a plan strategy
    (rebuilt when it moved, :meth:`~flatmpc.mpc.horizon.Models.update`); the prediction
    model flies the mean plus the current gust, decaying over the horizon
    (:meth:`~flatmpc.mpc.horizon.Horizon.model_wind`);
-2. **clock**: the virtual time τ of the step (nominal, or re-timed by (8.20));
-3. **horizon**: the QP of the next horizon length (Remark 8.8 for the α modes);
-4. **plan**: one or more QP solves (:meth:`~flatmpc.mpc.plans.PlanStrategy.plan`);
-5. **record**: the command ``u_0``, :attr:`MPCController.info` and the per-step record.
+2. **turn gain**: the vehicle's turn-rate gain (:class:`~flatmpc.mpc.turn_gain.TurnGain`),
+   which maps the QP's bank to the command;
+3. **clock**: the virtual time τ of the step (nominal, or re-timed by (8.20));
+4. **horizon**: the QP of the next horizon length (Remark 8.8 for the α modes);
+5. **plan**: one or more QP solves (:meth:`~flatmpc.mpc.plans.PlanStrategy.plan`);
+6. **record**: the command ``u_0``, :attr:`MPCController.info` and the per-step record.
 """
 
 from __future__ import annotations
