@@ -54,7 +54,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .controller import Controller, SolverStatus, StepInfo
-from .errors import ScenarioError
+from .errors import ScenarioError, check_number
 from .limits import Limits
 from .models.uav3dof import G
 from .pathfollow import ClosestPoint
@@ -69,11 +69,7 @@ _RATE_MARGIN = 1.0 - 1e-9
 
 
 def _num(name: str, v: object, lo: float, *, open_lo: bool = True) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
-            or v < lo or (open_lo and v == lo):
-        raise ScenarioError(f"l1.{name}: expected a finite number {'>' if open_lo else '>='} {lo}, "
-                            f"got {v!r}")
-    return float(v)
+    return check_number(f"l1.{name}", v, lo, open_lo=open_lo)
 
 
 @dataclass(frozen=True)

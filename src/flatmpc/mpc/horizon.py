@@ -320,7 +320,6 @@ class Horizon:
         self._linear_input = s.reference_input == "linear"
         self._method = s.discretization
         self._uav = is_builtin_uav(problem.system)
-        self._zero_w = np.zeros(WIND_DIM)
         tg = float(s.gust_decay_s)
         self._gust_decay = np.exp(-self.offsets[:-1] / tg)[:, None] if tg > 0 else None
         self._w_stage = np.empty((n, WIND_DIM))

@@ -6,17 +6,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from ..errors import ScenarioError
+from ..errors import ScenarioError, check_number
 
 __all__ = ["PathSettings"]
 
 
 def _num(name: str, v: object, *, lo: float = 0.0, open_lo: bool = True) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
-            or v < lo or (open_lo and v == lo):
-        raise ScenarioError(f"path.{name}: expected a finite number {'>' if open_lo else '>='} "
-                            f"{lo}, got {v!r}")
-    return float(v)
+    return check_number(f"path.{name}", v, lo, open_lo=open_lo)
 
 
 @dataclass(frozen=True)
