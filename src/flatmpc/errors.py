@@ -12,6 +12,7 @@ import math
 
 __all__ = [
     "check_number",
+    "CodegenError",
     "FlatMPCError",
     "ScenarioError",
     "SweepError",
@@ -112,3 +113,8 @@ def check_number(field: str, v: object, lo: float = 0.0, *, open_lo: bool = True
         raise ScenarioError(f"{field}: expected a finite number {'>' if open_lo else '>='} "
                             f"{lo}, got {v!r}")
     return float(v)
+
+
+class CodegenError(FlatMPCError, RuntimeError):
+    """The C export cannot be built or loaded (no CMake or compiler, a failed build, a
+    project without its library, a project generated for another reference)."""

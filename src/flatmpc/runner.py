@@ -20,7 +20,7 @@ from .scenario import Scenario
 from .sim import SimResult, simulate
 from .trajectory import Trajectory
 
-__all__ = ["identified", "make_plant", "run_case", "references_from_meta", "replan_attempts",
+__all__ = ["identified", "join_state", "make_plant", "run_case", "references_from_meta", "replan_attempts",
            "MAX_START_DISTANCE_M"]
 
 #: A start farther than this from every point of the reference is refused [m].
@@ -112,9 +112,33 @@ def _jsonable(d: dict[str, Any]) -> dict[str, Any]:
     return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in d.items()}
 
 
+def join_state(scenario: Scenario, trajectory: Trajectory, t_join: float) -> tuple[float, float]:
+    """``(heading, airspeed)`` of a vehicle joining the reference at ``t_join``: those of the
+    wind-aware flat maps under the scenario's wind (at the wind-feasible rate σ of the
+    reference when the controllers re-time it), the airspeed within its limits."""
+    from .linearize import air_relative_reference
+
+    tj = np.array([t_join])
+    flags = trajectory.flags(tj, trajectory.system.q)
+    cs = scenario.controller
+    if cs.timing == "wind-feasible" and cs.wind_reference and trajectory.system.q <= 2:
+        # the controllers fly the path at the wind-feasible rate σ: start at its
+        # airspeed and crab angle, not at the (possibly infeasible) nominal ones
+        from .mpc import WindTiming, controller_sampler, retime_flags
+
+        timing = WindTiming(controller_sampler(trajectory, cs), scenario.limits)
+        timing.update(scenario.simulation.wind.vector)
+        flags = retime_flags(flags, *timing.rate(tj))
+    xw, uw = air_relative_reference(trajectory.system, flags,
+                                    scenario.simulation.wind.vector, trajectory.state(tj))
+    lim = scenario.limits
+    return float(xw[0, 2]), float(np.clip(uw[0, 0], lim.airspeed_min, lim.airspeed_max))
+
+
 def run_case(scenario: Scenario, trajectory: Trajectory, mode: str = "tracking",
              start: np.ndarray | None = None,
-             heading: float | None = None) -> tuple[SimResult, Metrics]:
+             heading: float | None = None, *,
+             controller_factory: Any = None) -> tuple[SimResult, Metrics]:
     """Fly one case; returns ``(SimResult, Metrics)``.
 
     Parameters
@@ -136,22 +160,30 @@ def run_case(scenario: Scenario, trajectory: Trajectory, mode: str = "tracking",
     heading : float, optional
         Initial heading [rad] (from north toward east); default
         ``simulation.path_start_heading`` for a given ``start``, else as described there.
+    controller_factory : callable, optional
+        ``controller_factory(scenario, trajectory) -> Controller`` to fly instead of the
+        mode's Python controller (e.g. a compiled one,
+        :class:`~flatmpc.codegen.CompiledController`); not with replanning.
 
     Raises
     ------
     ScenarioError
         Unknown mode, or a start farther than :data:`MAX_START_DISTANCE_M` from the reference.
     """
-    from .linearize import air_relative_reference
     from .modes import make_controller
 
     scenario = identified(scenario, trajectory)
     replanning = bool(scenario.events) or scenario.moving_target is not None
-    if replanning:
+    if controller_factory is not None:
+        if replanning:
+            raise ScenarioError("--controller: a compiled controller flies one reference; "
+                                "this scenario replans (events or a moving target)")
+        controller: Any = controller_factory(scenario, trajectory)
+    elif replanning:
         from .replan import ReplanningController
 
         make_controller(mode, scenario, trajectory)   # unknown modes fail here, typed
-        controller: Any = ReplanningController(
+        controller = ReplanningController(
             scenario, trajectory, lambda sc, tr: make_controller(mode, sc, tr),
             moving_target=scenario.moving_target)
     else:
@@ -180,24 +212,9 @@ def run_case(scenario: Scenario, trajectory: Trajectory, mode: str = "tracking",
         p0 = trajectory.flat(trajectory.t0)[0]
         if math.hypot(p0[0] - start[0], p0[1] - start[1]) > 1.0:
             t_join = t_closest
-    # heading and airspeed of the wind-aware flat maps where the vehicle joins the path
-    tj = np.array([t_join])
-    flags = trajectory.flags(tj, trajectory.system.q)
-    cs = scenario.controller
-    if cs.timing == "wind-feasible" and cs.wind_reference and trajectory.system.q <= 2:
-        # the controllers fly the path at the wind-feasible rate σ: start at its
-        # airspeed and crab angle, not at the (possibly infeasible) nominal ones
-        from .mpc import WindTiming, controller_sampler, retime_flags
-
-        timing = WindTiming(controller_sampler(trajectory, cs), scenario.limits)
-        timing.update(scenario.simulation.wind.vector)
-        flags = retime_flags(flags, *timing.rate(tj))
-    xw, uw = air_relative_reference(trajectory.system, flags,
-                                    scenario.simulation.wind.vector, trajectory.state(tj))
+    h0, airspeed = join_state(scenario, trajectory, t_join)
     if heading is None:
-        heading = float(xw[0, 2])
-    lim = scenario.limits
-    airspeed = float(np.clip(uw[0, 0], lim.airspeed_min, lim.airspeed_max))
+        heading = h0
     w = scenario.simulation.wind
     meta: dict[str, Any] = {"scenario": scenario.name, "mode": mode, "wind": [w.dx, w.dy],
                             "wind_label": w.label()}

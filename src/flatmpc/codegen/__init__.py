@@ -1,0 +1,13 @@
+"""Embedded C export of the ``tracking`` and ``path`` controllers (``flatmpc codegen``).
+
+:func:`generate` writes a self-contained CMake project (:mod:`flatmpc.codegen.generate`
+describes its files); :func:`build` compiles it; :class:`CompiledController` flies the
+compiled controller through flatmpc's simulator (``flatmpc simulate --controller DIR``).
+"""
+
+from .build import build, find_library
+from .compiled import CompiledController
+from .generate import EXPORTABLE_MODES, GeneratedProject, generate, trajectory_digest
+
+__all__ = ["EXPORTABLE_MODES", "CompiledController", "GeneratedProject", "build",
+           "find_library", "generate", "trajectory_digest"]

@@ -1,0 +1,93 @@
+/*
+ * flatmpc exported controller: unit test (CTest). Each check prints a line and the
+ * program exits non-zero if any fails.
+ */
+#include <math.h>
+#include <stdio.h>
+
+#include "flatmpc_controller.h"
+#include "flatmpc_data.h"
+
+static int failed = 0;
+
+static void check(int ok, const char *what, double value) {
+    printf("%s %s (%.6g)\n", ok ? "ok  " : "FAIL", what, value);
+    if (!ok) failed = 1;
+}
+
+static void plant_step(double x[3], const double u[2], double dt) {
+    int s;
+    double h = dt / 4.0;
+    for (s = 0; s < 4; ++s) {       /* RK4 of (8.35) with the scenario's wind */
+        double k[4][3], xt[3];
+        int j, i;
+        for (j = 0; j < 4; ++j) {
+            double a = j == 0 ? 0.0 : j == 3 ? h : 0.5 * h;
+            for (i = 0; i < 3; ++i) xt[i] = x[i] + (j == 0 ? 0.0 : a * k[j - 1][i]);
+            k[j][0] = u[0] * cos(xt[2]) + fmpc_sim_wind[0];
+            k[j][1] = u[0] * sin(xt[2]) + fmpc_sim_wind[1];
+            k[j][2] = fmpc_g * tan(u[1]) / u[0];
+        }
+        for (i = 0; i < 3; ++i) x[i] += (h / 6.0) * (k[0][i] + 2.0 * k[1][i] + 2.0 * k[2][i] + k[3][i]);
+    }
+}
+
+/* flies `seconds` from (dx, dy) off the start; returns the largest distance to the
+ * reference point over the last `tail` seconds; checks the limits at every step */
+static double fly(double seconds, double dx, double dy, double tail, int *limits_ok,
+                  double *first_u) {
+    double x[3] = {fmpc_sim_start[0] + dx, fmpc_sim_start[1] + dy, fmpc_sim_start[2]};
+    double u[2] = {fmpc_sim_start[4], 0.0}, prev[2], y[6], worst = 0.0;
+    long k, steps = (long)(seconds / fmpc_Te);
+    y[0] = x[0]; y[1] = x[1]; y[2] = x[2]; y[3] = fmpc_sim_start[3]; y[4] = u[0]; y[5] = u[1];
+    fmpc_reset(fmpc_t0, y, u);
+    *limits_ok = 1;
+    for (k = 0; k < steps; ++k) {
+        const fmpc_info *info;
+        int st;
+        prev[0] = u[0];
+        prev[1] = u[1];
+        y[0] = x[0]; y[1] = x[1]; y[2] = x[2]; y[4] = u[0]; y[5] = u[1];
+        st = fmpc_step(fmpc_t0 + (double)k * fmpc_Te, y, u);
+        info = fmpc_last_info();
+        if (k == 0 && first_u) { first_u[0] = u[0]; first_u[1] = u[1]; }
+        if (st != FMPC_OK && st != FMPC_INACCURATE && st != FMPC_MAX_ITER) *limits_ok = 0;
+        if (u[0] < fmpc_v_min - 1e-9 || u[0] > fmpc_v_max + 1e-9) *limits_ok = 0;
+        if (fabs(u[1]) > fmpc_bank + 1e-9) *limits_ok = 0;
+        if (k > 0 && fabs(u[1] - prev[1]) > fmpc_bank_rate * fmpc_Te * (1.0 + 1e-6) + 1e-12) *limits_ok = 0;
+        if (k > 0 && fabs(u[0] - prev[0]) > fmpc_du_first[0] * (1.0 + 1e-6) + 1e-12) *limits_ok = 0;
+        if ((double)k * fmpc_Te >= seconds - tail) {
+            double d = hypot(x[0] - info->x_ref[0], x[1] - info->x_ref[1]);
+            if (d > worst) worst = d;
+        }
+        plant_step(x, u, fmpc_Te);
+    }
+    return worst;
+}
+
+int main(void) {
+    double y[6] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0}, u[2] = {0.0, 0.0}, u_first[2], u_again[2], d;
+    int ok, st;
+    check(fmpc_step(0.0, y, u) == FMPC_NOT_INITIALISED, "a step before init is refused", 0.0);
+    check(fmpc_init() == 0, "init", 0.0);
+    /* on the reference: follows it within 0.5 m, inside every limit */
+    d = fly(20.0, 0.0, 0.0, 15.0, &ok, u_first);
+    check(ok, "20 s on the reference: every step solved, inside the box and rate limits", 0.0);
+    check(d < 0.5, "20 s on the reference: within 0.5 m of the reference point", d);
+    /* a reset starts the same flight again: the same first command, bit for bit */
+    fly(0.02, 0.0, 0.0, 0.0, &ok, u_again);
+    check(u_again[0] == u_first[0] && u_again[1] == u_first[1], "reset repeats the first command",
+          u_again[1] - u_first[1]);
+    /* a non-finite measurement holds the last command */
+    y[0] = fmpc_sim_start[0]; y[1] = fmpc_sim_start[1]; y[2] = NAN; y[3] = 0.0;
+    y[4] = fmpc_sim_start[4]; y[5] = 0.0;
+    u[0] = u_again[0]; u[1] = u_again[1];
+    st = fmpc_step(fmpc_t0 + 0.02, y, u);
+    check(st == FMPC_BAD_MEASUREMENT && fmpc_last_info()->status == FMPC_BAD_MEASUREMENT,
+          "a NaN heading is a bad measurement", (double)st);
+    /* 15 m to the side of the start: back within 1 m within 40 s */
+    d = fly(40.0, 0.0, 15.0, 5.0, &ok, NULL);
+    check(ok, "15 m off: every step solved, inside the limits", 0.0);
+    check(d < 1.0, "15 m off: within 1 m after 35 s", d);
+    return failed;
+}

@@ -1,0 +1,132 @@
+"""Fly a compiled controller (``flatmpc codegen``) through flatmpc's simulator, by ctypes."""
+
+from __future__ import annotations
+
+import ctypes
+import json
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..controller import Controller, StepInfo
+from ..errors import CodegenError
+from ..trajectory import Trajectory
+from .build import find_library
+from .generate import trajectory_digest
+
+__all__ = ["CompiledController"]
+
+
+class _Info(ctypes.Structure):
+    _fields_ = [("tau", ctypes.c_double), ("tau_c", ctypes.c_double),
+                ("path_distance", ctypes.c_double), ("wind", ctypes.c_double * 2),
+                ("x_ref", ctypes.c_double * 3), ("u_ref", ctypes.c_double * 2),
+                ("cell", ctypes.c_int), ("status", ctypes.c_int), ("iterations", ctypes.c_int),
+                ("rebuilds", ctypes.c_int), ("failures", ctypes.c_long)]
+
+
+_DOUBLE6 = ctypes.c_double * 6
+_DOUBLE2 = ctypes.c_double * 2
+
+
+class CompiledController(Controller):
+    """The C controller of a generated and built project, as a
+    :class:`~flatmpc.controller.Controller`.
+
+    Parameters
+    ----------
+    project : path
+        The directory :func:`~flatmpc.codegen.generate` wrote (built: its
+        ``build/libflatmpc_controller.so``).
+    trajectory : Trajectory, optional
+        The reference the simulator flies; it must be the one the project was generated
+        for (checked by its digest).
+
+    Attributes
+    ----------
+    manifest : dict
+        The project's ``manifest.json``.
+    info : StepInfo
+        As the Python controller's (``solve_s`` is the wall time of the C call).
+    record : dict
+        ``wind_estimate``, ``x_ref_used``, ``u_ref_used`` and, when re-timed,
+        ``path_distance_m``.
+
+    Notes
+    -----
+    The controller's state is static in its library, so one process flies one compiled
+    controller at a time (a second instance of the same library shares the state).
+    """
+
+    replans = False
+
+    def __init__(self, project: str | Path, trajectory: Trajectory | None = None) -> None:
+        p = Path(project)
+        mf = p / "manifest.json"
+        if not mf.exists():
+            raise CodegenError(f"--controller: {str(p)!r} is not a generated project "
+                               f"(no manifest.json; see `flatmpc codegen`)")
+        self.manifest: dict[str, Any] = json.loads(mf.read_text())
+        if trajectory is not None and trajectory_digest(trajectory) != self.manifest["trajectory"]:
+            raise CodegenError(f"--controller: {str(p)!r} was generated for another reference "
+                               f"(scenario {self.manifest['scenario']!r}); generate it again "
+                               f"for this scenario")
+        self.library_path = find_library(p)
+        lib = ctypes.CDLL(str(self.library_path))
+        lib.fmpc_init.restype = ctypes.c_int
+        lib.fmpc_reset.argtypes = [ctypes.c_double, _DOUBLE6, _DOUBLE2]
+        lib.fmpc_step.argtypes = [ctypes.c_double, _DOUBLE6, _DOUBLE2]
+        lib.fmpc_step.restype = ctypes.c_int
+        lib.fmpc_last_info.restype = ctypes.POINTER(_Info)
+        lib.fmpc_mode.restype = ctypes.c_char_p
+        self._lib = lib
+        self.mode = lib.fmpc_mode().decode()
+        self.name = f"{self.mode}-c"
+        self.trajectory = trajectory
+        if lib.fmpc_init() != 0:
+            raise CodegenError(f"--controller: fmpc_init failed in {self.library_path}")
+        self._y = _DOUBLE6()
+        self._u = _DOUBLE2()
+        self._info = lib.fmpc_last_info().contents
+        self.info = StepInfo(horizon=int(self.manifest["horizon"]))
+        self.record: dict[str, Any] = {}
+        self._wind = np.zeros(2)
+
+    @property
+    def wind_estimate(self) -> np.ndarray:
+        return self._wind
+
+    def carry_wind(self, estimate: np.ndarray) -> None:
+        raise CodegenError("a compiled controller cannot take over mid-flight (no replanning)")
+
+    def reset(self, t0: float, y0: np.ndarray, u0: np.ndarray) -> None:
+        y = np.asarray(y0, float)
+        u = np.asarray(u0, float)
+        self._y[:] = y[:6].tolist()
+        self._u[:] = u[:2].tolist()
+        self._lib.fmpc_reset(float(t0), self._y, self._u)
+        i = self._info
+        self.info = StepInfo(tau=i.tau, tau_c=i.tau_c, horizon=int(self.manifest["horizon"]))
+
+    def step(self, t: float, y: np.ndarray) -> np.ndarray:
+        self._y[:] = np.asarray(y, float)[:6].tolist()
+        t_start = time.perf_counter()
+        status = self._lib.fmpc_step(float(t), self._y, self._u)
+        solve_s = time.perf_counter() - t_start
+        i = self._info
+        self._wind = np.array(i.wind[:])
+        self.info = StepInfo(tau=i.tau, tau_c=i.tau_c, alpha=1.0, cell=i.cell, solve_s=solve_s,
+                             status=int(status), horizon=int(self.manifest["horizon"]))
+        rec = {"wind_estimate": self._wind, "x_ref_used": np.array(i.x_ref[:]),
+               "u_ref_used": np.array(i.u_ref[:])}
+        if np.isfinite(i.path_distance):
+            rec["path_distance_m"] = float(i.path_distance)
+        self.record = rec
+        return np.array(self._u[:])
+
+    @property
+    def failures(self) -> int:
+        """Steps without a usable QP solution so far."""
+        return int(self._info.failures)

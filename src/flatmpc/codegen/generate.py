@@ -1,0 +1,309 @@
+"""Write a self-contained C project of the ``tracking`` or ``path`` controller of a scenario.
+
+The generator reads the one problem description every MPC mode shares
+(:class:`~flatmpc.mpc.horizon.Problem`, built by the mode's Python controller) and writes:
+
+``flatmpc_data.h``, ``flatmpc_data.c``
+    The scenario's numbers: the reference's B-spline (knots and coefficients; C evaluates
+    it and its derivatives by de Boor), the grids' steps, the linearization points' times,
+    limits, weights, the wind estimator's, the clock's and the capture's settings, and the
+    QP's structure (where the model, terminal and vector entries sit in OSQP's data).
+``src/flatmpc_controller.c``, ``include/flatmpc_controller.h``
+    The controller, the same C file for every scenario (:mod:`flatmpc.codegen` has its
+    parts).
+``osqp/``
+    The QP through OSQP's own code generation (``OSQP.codegen``, matrix updates: embedded
+    mode 2), set up once in Python exactly as the Python controller sets it up.
+``bench/flatmpc_bench.c``, ``test/flatmpc_test.c``, ``CMakeLists.txt``
+    A benchmark that flies the reference on the 3-DOF model in C and prints the step's
+    median and p99, a unit test (CTest), and the build: a static library, a shared one
+    (for :class:`~flatmpc.codegen.CompiledController`), both programs.
+``manifest.json``
+    What was generated: mode, scenario, reference, sizes, flatmpc's and OSQP's versions.
+
+Which controllers export: ``tracking`` and ``path`` with the default problem (wind-aware,
+wind-feasibly timed reference; RK4 models expanded about the reference; one Voronoi
+cell per horizon; Riccati or zero terminal cost; a fixed turn-rate gain). Anything else
+is refused with a :class:`~flatmpc.errors.ScenarioError` that names the setting.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import shutil
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..errors import ScenarioError
+from ..scenario import Scenario
+from ..trajectory import Trajectory
+
+__all__ = ["EXPORTABLE_MODES", "GeneratedProject", "generate", "trajectory_digest"]
+
+#: Modes the generator exports.
+EXPORTABLE_MODES = ("tracking", "path")
+
+_TEMPLATES = ("flatmpc_controller.c", "flatmpc_controller.h", "flatmpc_bench.c",
+              "flatmpc_test.c", "CMakeLists.txt")
+
+
+@dataclass(frozen=True)
+class GeneratedProject:
+    """What :func:`generate` wrote.
+
+    Attributes
+    ----------
+    path : Path
+        The project's directory.
+    mode : str
+    manifest : dict
+        The contents of ``manifest.json``.
+    """
+
+    path: Path
+    mode: str
+    manifest: dict[str, Any]
+
+
+def trajectory_digest(trajectory: Trajectory) -> str:
+    """A short hash of a reference's spline (knots, coefficients, degree)."""
+    sp = trajectory.spline
+    h = hashlib.sha256()
+    h.update(np.ascontiguousarray(sp.t, float).tobytes())
+    h.update(np.ascontiguousarray(sp.c, float).tobytes())
+    h.update(str(int(sp.k)).encode())
+    return h.hexdigest()[:16]
+
+
+def _check_supported(scenario: Scenario, mode: str) -> None:
+    if mode not in EXPORTABLE_MODES:
+        raise ScenarioError(f"--mode: the C export supports {', '.join(EXPORTABLE_MODES)}, "
+                            f"got {mode!r}")
+    c = scenario.controller
+    need = {"timing": "wind-feasible", "wind_reference": True, "model": "single",
+            "affine": "reference", "discretization": "rk4", "reference_input": "linear",
+            "rate_penalty": "deviation"}
+    for field, want in need.items():
+        got = getattr(c, field)
+        if got != want:
+            raise ScenarioError(f"controller.{field}: the C export supports {want!r} only, "
+                                f"got {got!r}")
+    if c.terminal not in ("riccati", "none"):
+        raise ScenarioError(f"controller.terminal: the C export supports 'riccati' or 'none', "
+                            f"got {c.terminal!r}")
+    if isinstance(c.turn_gain, str):
+        raise ScenarioError(f"controller.turn_gain: the C export needs a fixed gain (a number, "
+                            f"or 'identify' resolved first), got {c.turn_gain!r}")
+    if scenario.events or scenario.moving_target is not None:
+        raise ScenarioError("events: the C export flies one reference; this scenario replans")
+
+
+def _c_array(name: str, ctype: str, values: Any) -> str:
+    a = np.asarray(values).ravel()
+    if ctype == "double":
+        body = ", ".join(repr(float(v)) if math.isfinite(float(v)) else
+                         ("INFINITY" if v > 0 else "-INFINITY") for v in a)
+    else:
+        body = ", ".join(str(int(v)) for v in a)
+    if a.size == 0:
+        body = "0"
+    lines = []
+    chunk = body.split(", ")
+    for i in range(0, len(chunk), 6):
+        lines.append("    " + ", ".join(chunk[i:i + 6]))
+    return f"const {ctype} {name}[{max(a.size, 1)}] = {{\n" + ",\n".join(lines) + "\n};\n"
+
+
+def _c_double(v: float) -> str:
+    v = float(v)
+    if math.isinf(v):
+        return "INFINITY" if v > 0 else "-INFINITY"
+    return repr(v)
+
+
+def generate(scenario: Scenario, trajectory: Trajectory, mode: str, out: str | Path,
+             *, force: bool = False) -> GeneratedProject:
+    """Write the C project of the scenario's ``mode`` controller to ``out``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Limits, controller settings and (for the benchmark's flight) the simulation's wind.
+        ``controller.turn_gain = "identify"`` is resolved first
+        (:func:`~flatmpc.runner.identified`).
+    trajectory : Trajectory
+        The planned reference (3-DOF UAV flat system).
+    mode : {"tracking", "path"}
+    out : path
+        The project's directory (created; an existing non-empty directory needs ``force``).
+    force : bool
+        Overwrite an existing project.
+
+    Returns
+    -------
+    GeneratedProject
+
+    Raises
+    ------
+    ScenarioError
+        A mode or setting the C export does not support, or an existing ``out``.
+    """
+    from .. import __version__
+    from ..modes import make_controller
+    from ..runner import identified, join_state
+
+    out = Path(out)
+    if out.exists() and any(out.iterdir()) and not force:
+        raise ScenarioError(f"--out: {str(out)!r} exists and is not empty (use --force to overwrite)")
+    scenario = identified(scenario, trajectory)
+    _check_supported(scenario, mode)
+    ctrl: Any = make_controller(mode, scenario, trajectory)
+    prob, models, mpc = ctrl.problem, ctrl.models, ctrl.mpc
+    s = scenario.controller
+    lim = scenario.limits
+    sys_ = trajectory.system
+    N = ctrl.N
+    if (mpc.n_x, mpc.n_u) != (3, 2) or mpc._soft_idx.size or mpc._rate_idx.size != 2:
+        raise ScenarioError("controller: the C export needs the 3-state, 2-input QP with "
+                            "both inputs rate-limited and no state box")
+    hz = ctrl.horizons[N]
+    h = hz.h
+    dts = sorted(models.tables)
+    stage_tab = [dts.index(float(v)) for v in h]
+    table = models.table
+    timing = models.timing
+    sampler = models.sampler
+    clock = ctrl.clock
+    retimed = hasattr(clock, "retimer")
+    turn_k = float(ctrl.turn.k)
+    u_min, u_max, du_first, du_stage = prob.input_limits(
+        N, *ctrl.turn.plan_limits(lim.bank, lim.bank_rate))
+    sp = trajectory.spline
+    k = int(sp.k)
+    nt = sp.t.size
+    nc = nt - k - 1
+    coef = np.asarray(sp.c, float)[:nc, :2]
+    if k > 15:
+        raise ScenarioError(f"trajectory: the C export evaluates splines up to degree 15, got {k}")
+    # the benchmark's flight: on the reference at t0, crabbed into the scenario's wind
+    heading0, airspeed0 = join_state(scenario, trajectory, trajectory.t0)
+    p0 = trajectory.flat(trajectory.t0)[0]
+    h0 = float(trajectory.altitude_at(trajectory.t0)[0]) if hasattr(trajectory, "altitude_at") else 0.0
+    start = [float(p0[0]), float(p0[1]), heading0, h0, airspeed0, 0.0]
+    wind = scenario.simulation.wind.vector
+    cp = clock.closest if retimed else None
+    path = ctrl.path
+
+    scalars: list[tuple[str, str, Any]] = [
+        ("double", "fmpc_t0", trajectory.t0), ("double", "fmpc_tf", trajectory.tf),
+        ("double", "fmpc_g", float(sys_.g)), ("double", "fmpc_Te", ctrl.Te),
+        ("double", "fmpc_grid_h", sampler.h),
+        ("double", "fmpc_margin", timing.margin), ("double", "fmpc_share", timing.share),
+        ("double", "fmpc_v_min", lim.airspeed_min), ("double", "fmpc_v_max", lim.airspeed_max),
+        ("double", "fmpc_a_max", lim.airspeed_rate),
+        ("double", "fmpc_scale", mpc._scale), ("double", "fmpc_sps0", mpc.steps_per_stage[0]),
+        ("int", "fmpc_riccati", int(s.terminal == "riccati")),
+        ("int", "fmpc_last_tab", dts.index(float(h[-1]))),
+        ("int", "fmpc_use_gust_decay", int(hz._gust_decay is not None)),
+        ("int", "fmpc_r_dyn", mpc._r_dyn.start), ("int", "fmpc_r_box", mpc._r_box.start),
+        ("int", "fmpc_r_rate", mpc._r_rate.start),
+        ("double", "fmpc_bank", lim.bank), ("double", "fmpc_bank_rate", lim.bank_rate),
+        ("double", "fmpc_wind_tau", ctrl._estimator.time_constant),
+        ("double", "fmpc_gust_tau", ctrl._estimator.gust_time_constant or 0.0),
+        ("double", "fmpc_wind_tol", models.wind_tol),
+        ("int", "fmpc_wind_model", int(bool(s.wind_model))),
+        ("int", "fmpc_clock_retimed", int(retimed)),
+        ("double", "fmpc_retime_threshold", clock.threshold if retimed else 0.0),
+        ("double", "fmpc_cp_window", cp.window_s if cp else 1.0),
+        ("double", "fmpc_cp_tol", cp.tol if cp else 1e-7),
+        ("int", "fmpc_cp_max_iter", cp.max_iter if cp else 8),
+        ("double", "fmpc_capture_distance", path.capture_distance),
+        ("double", "fmpc_capture_max", path.capture_max),
+        ("double", "fmpc_capture_gain", path.capture_gain),
+        ("double", "fmpc_turn_k", turn_k),
+        ("double", "fmpc_sim_t_end", trajectory.tf + scenario.simulation.margin_s),
+    ]
+    arrays: list[tuple[str, str, Any]] = [
+        ("double", "fmpc_knots", sp.t), ("double", "fmpc_coef", coef),
+        ("double", "fmpc_lin_times", table.times), ("double", "fmpc_tab_dt", dts),
+        ("int", "fmpc_stage_tab", stage_tab),
+        ("double", "fmpc_feat_scale", [*table.state_scale.tolist(), *table.input_scale.tolist()]),
+        ("double", "fmpc_stage_h", h), ("double", "fmpc_offsets", hz.offsets),
+        ("double", "fmpc_gust_decay", (hz._gust_decay[:, 0] if hz._gust_decay is not None
+                                       else np.zeros(N))),
+        ("double", "fmpc_Q", prob.Q), ("double", "fmpc_R", prob.R),
+        ("double", "fmpc_u_min", u_min), ("double", "fmpc_u_max", u_max),
+        ("double", "fmpc_du_first", du_first), ("double", "fmpc_du_stage", du_stage),
+        ("double", "fmpc_lim_u_min", lim.u_min), ("double", "fmpc_lim_u_max", lim.u_max),
+        ("double", "fmpc_s1", mpc._s1), ("double", "fmpc_stage_ends", mpc._stage_ends),
+        ("int", "fmpc_posA", mpc._posA), ("int", "fmpc_posB", mpc._posB),
+        ("int", "fmpc_pterm_pos", mpc._p_term_pos), ("int", "fmpc_pterm_iu", mpc._p_term_iu),
+        ("int", "fmpc_pterm_ju", mpc._p_term_ju),
+        ("double", "fmpc_P0", mpc._P_term), ("double", "fmpc_Px0", mpc._Px),
+        ("double", "fmpc_Ax0", mpc._Ax), ("double", "fmpc_l0", np.maximum(mpc._l, -1e30)),
+        ("double", "fmpc_u0", np.minimum(mpc._u, 1e30)), ("double", "fmpc_q0", mpc._q),
+        ("double", "fmpc_sim_start", start), ("double", "fmpc_sim_wind", wind),
+    ]
+    n_grid = sampler.n
+    n_cp = cp._n if cp else 2
+    sizes = {"FMPC_NX": 3, "FMPC_NU": 2, "FMPC_N": N, "FMPC_SPL_K": k, "FMPC_SPL_NT": nt,
+             "FMPC_SPL_NC": nc, "FMPC_GRID_N": n_grid, "FMPC_CP_N": n_cp,
+             "FMPC_NLIN": table.n_lin, "FMPC_NTAB": len(dts), "FMPC_NVAR": mpc.n_var,
+             "FMPC_NCON": mpc.n_con, "FMPC_NPX": mpc._Px.size, "FMPC_NAX": mpc._Ax.size}
+    if retimed and abs(cp._dt * (n_cp - 1) - (trajectory.tf - trajectory.t0)) > 1e-9:
+        raise ScenarioError("clock: unexpected closest-point table")   # pragma: no cover
+
+    if out.exists() and force:
+        shutil.rmtree(out)
+    for sub in ("src", "include", "bench", "test"):
+        (out / sub).mkdir(parents=True, exist_ok=True)
+    # --- the scenario's numbers ---------------------------------------------------------
+    hdr = ["/* Generated by flatmpc codegen: the numbers of one scenario. Do not edit. */",
+           "#ifndef FLATMPC_DATA_H", "#define FLATMPC_DATA_H", ""]
+    hdr += [f"#define {k_} {v}" for k_, v in sizes.items()]
+    hdr += [f'#define FMPC_MODE "{mode}"', ""]
+    hdr += [f"extern const {t} {n};" for t, n, _ in scalars]
+    hdr += [f"extern const {t} {n}[];" for t, n, _ in arrays]
+    hdr += ["", "#endif", ""]
+    (out / "src" / "flatmpc_data.h").write_text("\n".join(hdr))
+    body = ["/* Generated by flatmpc codegen: the numbers of one scenario. Do not edit. */",
+            "#include <math.h>", '#include "flatmpc_data.h"', ""]
+    for t, n, v in scalars:
+        body.append(f"const {t} {n} = {_c_double(v) if t == 'double' else int(v)};")
+    body.append("")
+    for t, n, v in arrays:
+        body.append(_c_array(n, t, v))
+    (out / "src" / "flatmpc_data.c").write_text("\n".join(body))
+    # --- the QP: OSQP's own code generation, of the solver as the controller set it up ----
+    mpc.reset()
+    mpc._solver.codegen(str(out / "osqp"), parameters="matrices", prefix="fmpc_",
+                        force_rewrite=True)
+    for extra in ("emosqp.c", "setup.py", "bindings.cpp", "CMakeLists.txt", "Makefile"):
+        f = out / "osqp" / extra
+        if f.exists():
+            f.unlink()
+    # --- the controller, the programs and the build -----------------------------------------
+    pkg = resources.files("flatmpc.codegen") / "c"
+    dest = {"flatmpc_controller.c": out / "src", "flatmpc_controller.h": out / "include",
+            "flatmpc_bench.c": out / "bench", "flatmpc_test.c": out / "test",
+            "CMakeLists.txt": out}
+    for name in _TEMPLATES:
+        (dest[name] / name).write_text((pkg / name).read_text())
+    import osqp
+
+    manifest = {"generator": f"flatmpc {__version__}", "osqp": osqp.__version__,
+                "mode": mode, "scenario": scenario.name,
+                "trajectory": trajectory_digest(trajectory), "t0": trajectory.t0,
+                "tf": trajectory.tf, "horizon": N, "stage_dts": [float(v) for v in h],
+                "n_lin": table.n_lin, "turn_gain": turn_k, "qp": {"variables": mpc.n_var,
+                                                                 "constraints": mpc.n_con},
+                "grid": {"reference_step_s": sampler.h, "points": n_grid},
+                "start": start, "wind": [float(v) for v in wind]}
+    (out / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
+    return GeneratedProject(out, mode, manifest)
