@@ -26,6 +26,7 @@ COMMANDS = {
     "simulate": "simulate",
     "trim": "trim",
     "sweep": "sweep",
+    "codegen": "codegen",
 }
 
 

@@ -43,7 +43,7 @@ def find_library(project: str | Path) -> Path:
 
 def build(project: str | Path, *, jobs: int = 2, quiet: bool = True) -> Path:
     """Configure and build ``project`` in ``project/build`` (Release); returns the shared
-    library's path.
+    library's path. The compiler's output is kept in ``build/build.log``.
 
     Raises
     ------
@@ -55,12 +55,15 @@ def build(project: str | Path, *, jobs: int = 2, quiet: bool = True) -> Path:
     if missing:
         raise CodegenError(f"codegen --build: {missing}")
     b = p / "build"
+    log: list[str] = []
     for cmd in (["cmake", "-S", str(p), "-B", str(b), "-DCMAKE_BUILD_TYPE=Release"],
                 ["cmake", "--build", str(b), "-j", str(jobs)]):
         r = subprocess.run(cmd, capture_output=True, text=True)
+        log.append(f"$ {' '.join(cmd)}\n{r.stdout}{r.stderr}")
         if not quiet:
             sys.stderr.write(r.stdout + r.stderr)
         if r.returncode != 0:
             tail = "\n".join((r.stdout + r.stderr).strip().splitlines()[-15:])
             raise CodegenError(f"codegen --build: `{' '.join(cmd)}` failed:\n{tail}")
+    (b / "build.log").write_text("\n".join(log))
     return find_library(p)

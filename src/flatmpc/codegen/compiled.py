@@ -62,13 +62,29 @@ class CompiledController(Controller):
 
     replans = False
 
-    def __init__(self, project: str | Path, trajectory: Trajectory | None = None) -> None:
+    @staticmethod
+    def manifest_of(project: str | Path) -> dict[str, Any]:
+        """The ``manifest.json`` of a generated project.
+
+        Raises
+        ------
+        CodegenError
+            If ``project`` is not a generated project.
+        """
         p = Path(project)
         mf = p / "manifest.json"
-        if not mf.exists():
-            raise CodegenError(f"--controller: {str(p)!r} is not a generated project "
-                               f"(no manifest.json; see `flatmpc codegen`)")
-        self.manifest: dict[str, Any] = json.loads(mf.read_text())
+        try:
+            m = json.loads(mf.read_text())
+        except (OSError, ValueError):
+            raise CodegenError(f"--controller: {str(p)!r} is not a project written by "
+                               f"`flatmpc codegen` (no readable manifest.json)") from None
+        if not isinstance(m, dict) or m.get("mode") not in ("tracking", "path"):
+            raise CodegenError(f"--controller: {str(mf)!r} names no exported mode")
+        return m
+
+    def __init__(self, project: str | Path, trajectory: Trajectory | None = None) -> None:
+        p = Path(project)
+        self.manifest: dict[str, Any] = self.manifest_of(p)
         if trajectory is not None and trajectory_digest(trajectory) != self.manifest["trajectory"]:
             raise CodegenError(f"--controller: {str(p)!r} was generated for another reference "
                                f"(scenario {self.manifest['scenario']!r}); generate it again "

@@ -34,8 +34,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("scenario", nargs="?", default="paper",
                    help="TOML file, mission file (.plan, .waypoints, .txt) or built-in name "
                         "(default: paper)")
-    p.add_argument("--mode", default="tracking", choices=MODE_NAMES,
-                   help="controller (default: tracking)")
+    p.add_argument("--mode", default=None, choices=MODE_NAMES,
+                   help="controller (default: tracking, or the mode of --controller)")
     p.add_argument("--plant", choices=("3dof", "6dof"), default=None,
                    help="simulation plant (default: the scenario's, 3dof)")
     p.add_argument("--wind", metavar="DX,DY|SPEED@FROM_DEG", default=None,
@@ -61,6 +61,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="write result.npz, flight.csv, metrics.json, the geodata "
                         "(reference.geojson, flight.geojson, flight.kml) and figures")
     p.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
+    p.add_argument("--controller", metavar="DIR", default=None,
+                   help="fly the compiled C controller of a project written by `flatmpc codegen` "
+                        "(and built) instead of the Python one; it must have been generated for "
+                        "this scenario's reference and mode")
     p.set_defaults(func=run)
 
 
@@ -132,15 +136,29 @@ def run(args: argparse.Namespace) -> int:
 
     sc = _override(load_scenario(args.scenario), args)
     print_warnings("simulate", sc)
+    factory: Any = None
+    if args.controller is not None:
+        from ..codegen import CompiledController
+
+        probe = CompiledController.manifest_of(args.controller)
+        if args.mode is not None and args.mode != probe["mode"]:
+            raise ScenarioError(f"--mode: {args.controller!r} is a compiled {probe['mode']!r} "
+                                f"controller, got --mode {args.mode}")
+        args.mode = probe["mode"]
+        ctrl_dir = args.controller
+        factory = lambda scenario, trajectory: CompiledController(ctrl_dir, trajectory)  # noqa: E731
+    args.mode = args.mode or "tracking"
     if args.mode not in MODES:
         from ..modes import make_controller
 
         make_controller(args.mode, sc, None)  # type: ignore[arg-type]  # raises "not available yet"
     start, heading = parse_start(args.start) if args.start is not None else (None, None)
     traj = plan(sc.mission, sc.limits, sc.planner).trajectory.with_origin(sc.origin)
-    res, met = run_case(sc, traj, args.mode, start, heading)
+    res, met = run_case(sc, traj, args.mode, start, heading, controller_factory=factory)
     summary = {"scenario": sc.name, "mode": args.mode, "plant": sc.simulation.plant,
                "wind": sc.simulation.wind.label(), **met.to_dict()}
+    if args.controller is not None:
+        summary["controller"] = {"compiled": str(args.controller)}
     if sc.origin is not None:
         summary["origin"] = sc.origin.as_dict()
     attempts = replan_attempts(res.meta)
@@ -196,7 +214,7 @@ def run(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(summary))
     else:
-        print(f"{sc.name} [{args.mode}, {sc.simulation.plant}, {sc.simulation.wind.label()}]: "
+        print(f"{sc.name} [{args.mode}{' (C)' if args.controller else ''}, {sc.simulation.plant}, {sc.simulation.wind.label()}]: "
               f"{'completed' if met.completed else 'NOT completed (' + met.end + ')'} in "
               f"{met.flight_time_s:.1f} s; path error rms {met.path_error_rms_m:.3g} m "
               f"(max {met.path_error_max_m:.3g}), tracking rms {met.tracking_error_rms_m:.3g} m, "

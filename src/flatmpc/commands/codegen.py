@@ -1,0 +1,73 @@
+"""``flatmpc codegen``: write (and optionally build) the C project of a controller."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    from ..codegen import EXPORTABLE_MODES
+
+    p = sub.add_parser(
+        "codegen", help="generate the embedded C controller of a scenario (CMake project)",
+        description="Plan the reference of SCENARIO and write a self-contained C99 project of "
+                    "its controller: the reference (B-spline), the linearization tables, the "
+                    "Voronoi cells, the re-timing, the wind estimator, the limits, the QP "
+                    "(OSQP's own code generation) and the fallback, with a benchmark and a "
+                    "unit test. Fly it with `flatmpc simulate SCENARIO --controller DIR`.")
+    p.add_argument("scenario", nargs="?", default="paper",
+                   help="TOML file, mission file or built-in name (default: paper)")
+    p.add_argument("--mode", required=True, choices=EXPORTABLE_MODES, help="controller to export")
+    p.add_argument("--out", metavar="DIR", required=True, help="directory of the project")
+    p.add_argument("--wind", metavar="DX,DY|SPEED@FROM_DEG", default=None,
+                   help="steady wind of the benchmark's flight (the controller estimates the "
+                        "wind itself; default: the scenario's)")
+    p.add_argument("--plant", choices=("3dof", "6dof"), default=None,
+                   help="plant whose turn-rate gain the controller uses (default: the scenario's)")
+    p.add_argument("--force", action="store_true", help="overwrite an existing project")
+    p.add_argument("--build", action="store_true",
+                   help="also build it with CMake (in DIR/build) and run its unit test")
+    p.add_argument("--json", action="store_true", help="print the manifest as one JSON object")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..codegen import build, generate
+    from ..planner import plan
+    from ..scenario import load_scenario
+    from . import print_warnings
+    from .simulate import _override
+
+    for name in ("gusts", "noise", "delay_steps", "nan_rate", "outlier_rate", "seed"):
+        setattr(args, name, None)
+    sc = _override(load_scenario(args.scenario), args)
+    print_warnings("codegen", sc)
+    traj = plan(sc.mission, sc.limits, sc.planner).trajectory.with_origin(sc.origin)
+    proj = generate(sc, traj, args.mode, args.out, force=args.force)
+    built = None
+    if args.build:
+        built = build(proj.path)
+        r = subprocess.run([str(Path(proj.path) / "build" / "flatmpc_test")], capture_output=True,
+                           text=True)
+        if r.returncode != 0:
+            sys.stderr.write(r.stdout)
+            print(f"flatmpc codegen: the unit test of {proj.path} failed", file=sys.stderr)
+            return 1
+    if args.json:
+        print(json.dumps({**proj.manifest, "path": str(proj.path),
+                          "library": None if built is None else str(built)}))
+    else:
+        m = proj.manifest
+        print(f"wrote {proj.path}: the {m['mode']} controller of {m['scenario']} "
+              f"({m['horizon']} stages, QP {m['qp']['variables']} variables x "
+              f"{m['qp']['constraints']} constraints, {m['n_lin']} cells)")
+        if built is not None:
+            print(f"built {built}; unit test passed. Benchmark: {proj.path}/build/flatmpc_bench")
+        else:
+            print(f"build: cmake -S {proj.path} -B {proj.path}/build && cmake --build "
+                  f"{proj.path}/build && ctest --test-dir {proj.path}/build")
+    return 0

@@ -1,0 +1,155 @@
+"""The C export (``flatmpc codegen``): the generated project builds without a warning, its
+own unit test and benchmark run, it allocates nothing, and the compiled controller flown
+through the simulator equals the Python controller (paper case, 5 m/s from the east)."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import re
+import shutil
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flatmpc.cli import main
+from flatmpc.codegen import CompiledController, build, generate
+from flatmpc.codegen.build import toolchain
+from flatmpc.errors import CodegenError, ScenarioError
+from flatmpc.planner import plan
+from flatmpc.runner import run_case
+from flatmpc.scenario import load_scenario
+from flatmpc.wind import parse_wind
+
+MISSING = toolchain()
+needs_cc = pytest.mark.skipif(MISSING is not None, reason=f"no C toolchain: {MISSING}")
+
+#: The metrics compared between the C and the Python controller [m].
+COMPARED = ("path_error_rms_m", "path_error_max_m", "tracking_error_rms_m",
+            "max_waypoint_miss_m")
+
+
+@pytest.fixture(scope="module")
+def case():
+    sc = load_scenario("paper")
+    sc = sc.with_(simulation=dataclasses.replace(sc.simulation, wind=parse_wind("5@90")))
+    tr = plan(sc.mission, sc.limits, sc.planner).trajectory
+    return sc, tr
+
+
+@pytest.fixture(scope="module")
+def projects(case, tmp_path_factory):
+    if MISSING is not None:
+        pytest.skip(f"no C toolchain: {MISSING}")
+    sc, tr = case
+    out = {}
+    for mode in ("tracking", "path"):
+        d = tmp_path_factory.mktemp(f"c-{mode}")
+        generate(sc, tr, mode, d, force=True)
+        build(d)
+        out[mode] = d
+    return out
+
+
+@needs_cc
+@pytest.mark.slow
+@pytest.mark.parametrize("mode", ["tracking", "path"])
+def test_compiled_controller_equals_python(case, projects, mode):
+    sc, tr = case
+    res_py, m_py = run_case(sc, tr, mode)
+    res_c, m_c = run_case(sc, tr, mode,
+                          controller_factory=lambda s, t: CompiledController(projects[mode], t))
+    assert m_c.completed and m_py.completed
+    for k in COMPARED:
+        assert abs(getattr(m_c, k) - getattr(m_py, k)) <= 1e-4, k
+    n = min(res_py.u.shape[0], res_c.u.shape[0])
+    assert n > 10000
+    assert np.max(np.abs(res_py.u[:n] - res_c.u[:n])) < 1e-4      # the commands, step by step
+    assert m_c.solver_failures == 0
+
+
+@needs_cc
+def test_build_has_no_warning_in_our_code(projects):
+    for d in projects.values():
+        log = (d / "build" / "build.log").read_text()
+        ours = [ln for ln in log.splitlines() if "warning" in ln
+                and re.search(r"(src|bench|test|include)/flatmpc_", ln)]
+        assert ours == []
+        assert "-Wall -Wextra" in (d / "CMakeLists.txt").read_text()
+
+
+@needs_cc
+def test_unit_test_and_benchmark_run(projects):
+    d = projects["path"]
+    r = subprocess.run([str(d / "build" / "flatmpc_test")], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout
+    assert "FAIL" not in r.stdout and r.stdout.count("ok") >= 7
+    r = subprocess.run([str(d / "build" / "flatmpc_bench"), "1"], capture_output=True, text=True)
+    assert r.returncode == 0
+    med = float(re.search(r"^median ([0-9.]+) us$", r.stdout, re.M).group(1))
+    p99 = float(re.search(r"^p99 ([0-9.]+) us$", r.stdout, re.M).group(1))
+    rms = float(re.search(r"rms ([0-9.]+) m", r.stdout).group(1))
+    assert 0 < med <= p99
+    assert rms < 0.05                        # the C flight follows the path (3-DOF, 5 m/s)
+    assert " 0 failed solves" in r.stdout
+
+
+@needs_cc
+@pytest.mark.skipif(shutil.which("nm") is None, reason="no nm to list the library's imports")
+def test_library_allocates_nothing(projects):
+    lib = projects["path"] / "build" / "libflatmpc_controller.so"
+    r = subprocess.run(["nm", "-D", "--undefined-only", str(lib)], capture_output=True, text=True)
+    imports = {ln.split()[-1].split("@")[0] for ln in r.stdout.splitlines() if ln.strip()}
+    assert "cos" in imports                  # the listing works
+    assert not imports & {"malloc", "calloc", "realloc", "free", "aligned_alloc"}
+
+
+@needs_cc
+def test_compiled_controller_refuses_another_reference(projects):
+    sc = load_scenario(str(Path(__file__).parents[1] / "scenarios" / "climb.toml"))
+    other = plan(sc.mission, sc.limits, sc.planner).trajectory
+    with pytest.raises(CodegenError, match="another reference"):
+        CompiledController(projects["path"], other)
+
+
+@needs_cc
+@pytest.mark.slow
+def test_cli_simulate_with_controller(projects, capsys):
+    d = projects["path"]
+    assert main(["simulate", "paper", "--wind", "5@90", "--controller", str(d), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["mode"] == "path" and out["controller"]["compiled"] == str(d)
+    assert out["completed"] and out["path_error_rms_m"] < 0.01
+    assert main(["simulate", "paper", "--controller", str(d), "--mode", "tracking"]) == 2
+    assert "compiled 'path' controller" in capsys.readouterr().err
+
+
+def test_generate_refuses_what_it_cannot_export(case, tmp_path):
+    sc, tr = case
+    with pytest.raises(ScenarioError, match="--mode: the C export supports tracking, path"):
+        generate(sc, tr, "speed", tmp_path / "a")
+    tv = sc.with_(controller=dataclasses.replace(sc.controller, model="time-varying"))
+    with pytest.raises(ScenarioError, match="controller.model: the C export supports 'single'"):
+        generate(tv, tr, "path", tmp_path / "b")
+    (tmp_path / "c").mkdir()
+    (tmp_path / "c" / "keep.txt").write_text("x")
+    with pytest.raises(ScenarioError, match="exists and is not empty"):
+        generate(sc, tr, "path", tmp_path / "c")
+    with pytest.raises(CodegenError, match="not a project written by `flatmpc codegen`"):
+        CompiledController(tmp_path / "c")
+
+
+def test_generated_files(case, tmp_path):
+    sc, tr = case
+    proj = generate(sc, tr, "tracking", tmp_path / "p")
+    for f in ("CMakeLists.txt", "manifest.json", "src/flatmpc_controller.c", "src/flatmpc_data.c",
+              "src/flatmpc_data.h", "include/flatmpc_controller.h", "bench/flatmpc_bench.c",
+              "test/flatmpc_test.c", "osqp/fmpc_workspace.c", "osqp/osqp_configure.h"):
+        assert (proj.path / f).is_file(), f
+    assert "#define OSQP_EMBEDDED_MODE 2" in (proj.path / "osqp" / "osqp_configure.h").read_text()
+    m = json.loads((proj.path / "manifest.json").read_text())
+    assert m["mode"] == "tracking" and m["horizon"] == sc.controller.horizon
+    data = (proj.path / "src" / "flatmpc_data.h").read_text()
+    assert f"#define FMPC_SPL_NT {tr.spline.t.size}" in data
