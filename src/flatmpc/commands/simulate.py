@@ -154,6 +154,14 @@ def run(args: argparse.Namespace) -> int:
         make_controller(args.mode, sc, None)  # type: ignore[arg-type]  # raises "not available yet"
     start, heading = parse_start(args.start) if args.start is not None else (None, None)
     traj = plan(sc.mission, sc.limits, sc.planner).trajectory.with_origin(sc.origin)
+    if args.controller is not None:
+        from ..runner import identified
+
+        k = identified(sc, traj).controller.turn_gain
+        if isinstance(k, float) and abs(k - float(probe["turn_gain"])) > 1e-9:
+            print(f"flatmpc simulate: warning: {args.controller} was generated with the turn "
+                  f"gain {probe['turn_gain']:g}, the {sc.simulation.plant} plant's is {k:g} "
+                  f"(generate it with --plant {sc.simulation.plant})", file=sys.stderr)
     res, met = run_case(sc, traj, args.mode, start, heading, controller_factory=factory)
     summary = {"scenario": sc.name, "mode": args.mode, "plant": sc.simulation.plant,
                "wind": sc.simulation.wind.label(), **met.to_dict()}

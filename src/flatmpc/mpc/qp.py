@@ -56,6 +56,10 @@ __all__ = ["DEFAULT_OSQP", "LinearMPC", "MPCSolution", "SOLVED_STATUSES"]
 
 
 #: OSQP settings used unless overridden (deviation variables: absolute tolerances in m, rad).
+#: The termination test runs every iteration: warm-started from the last step's plan, the
+#: QP of one step mostly converges in 2–9 iterations, and a test every 10 made it run 10
+#: (the C controller's step: 14.7 µs median against 36 µs, ``benchmarks/bench_codegen.py``;
+#: the path errors of ``benchmarks/table_modes.py`` stay within 0.3 mm).
 DEFAULT_OSQP: dict[str, Any] = {
     "verbose": False,
     "eps_abs": 1e-4,
@@ -64,7 +68,7 @@ DEFAULT_OSQP: dict[str, Any] = {
     "polishing": False,
     "warm_starting": True,
     "adaptive_rho": True,
-    "check_termination": 10,
+    "check_termination": 1,
 }
 
 _SOLVED = int(osqp.SolverStatus.OSQP_SOLVED)

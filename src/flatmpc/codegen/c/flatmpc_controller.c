@@ -704,7 +704,7 @@ static OSQPFloat q_l[FMPC_NCON], q_u[FMPC_NCON], q_q[FMPC_NVAR], q_Px[FMPC_NPX],
 static OSQPFloat q_zx[FMPC_NVAR], q_zy[FMPC_NCON];
 static double m_A[N][3][3], m_B[N][3][2], m_P[3][3], m_c[N][3];
 static double plan_u[N][2];
-static int have_plan, since, cell = -1, cell_key = -1;
+static int have_plan, since, cell = -1, cell_key = -1, fail_next = 0;
 static long failures;
 
 static void qp_reset(void) {
@@ -777,6 +777,8 @@ int fmpc_init(void) {
 }
 
 const char *fmpc_mode(void) { return FMPC_MODE; }
+
+void fmpc_test_fail_solves(int n) { fail_next = n > 0 ? n : 0; }
 
 const fmpc_info *fmpc_last_info(void) { return &st.info; }
 
@@ -904,6 +906,10 @@ int fmpc_step(double t, const double y[6], double u[2]) {
     osqp_solve(&fmpc_solver);
     osqp_st = (int)fmpc_solver.info->status_val;
     status = -1;
+    if (fail_next > 0) {
+        --fail_next;
+        osqp_st = -1;
+    }
     if (osqp_st == OSQP_SOLVED || osqp_st == OSQP_SOLVED_INACCURATE || osqp_st == OSQP_MAX_ITER_REACHED) {
         const OSQPFloat *s = fmpc_solver.solution->x;
         int ok = 1;

@@ -61,6 +61,9 @@ const fmpc_info *fmpc_last_info(void);
 /* The mode this controller was generated for ("tracking" or "path"). */
 const char *fmpc_mode(void);
 
+/* Test hook: the next n solves are treated as failed (the fallback runs), n >= 0. */
+void fmpc_test_fail_solves(int n);
+
 #ifdef __cplusplus
 }
 #endif

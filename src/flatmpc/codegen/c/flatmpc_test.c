@@ -86,6 +86,37 @@ int main(void) {
     st = fmpc_step(fmpc_t0 + 0.02, y, u);
     check(st == FMPC_BAD_MEASUREMENT && fmpc_last_info()->status == FMPC_BAD_MEASUREMENT,
           "a NaN heading is a bad measurement", (double)st);
+    /* failed solves: the last plan, shifted, within the limits; then the flight goes on */
+    {
+        double x[3] = {fmpc_sim_start[0], fmpc_sim_start[1], fmpc_sim_start[2]};
+        double uu[2] = {fmpc_sim_start[4], 0.0}, prev[2], worst = 0.0;
+        int k, shifted = 0, refs = 0, lim_ok = 1, after_ok = 1;
+        y[0] = x[0]; y[1] = x[1]; y[2] = x[2]; y[3] = fmpc_sim_start[3]; y[4] = uu[0]; y[5] = 0.0;
+        fmpc_reset(fmpc_t0, y, uu);
+        for (k = 0; k < 2000; ++k) {
+            prev[0] = uu[0];
+            prev[1] = uu[1];
+            if (k == 500) fmpc_test_fail_solves(5);
+            if (k == 1000) fmpc_test_fail_solves(fmpc_stage_ends[FMPC_N - 1] > 0 ? (int)fmpc_stage_ends[FMPC_N - 1] + 2 : 1);
+            y[0] = x[0]; y[1] = x[1]; y[2] = x[2]; y[4] = uu[0]; y[5] = uu[1];
+            st = fmpc_step(fmpc_t0 + k * fmpc_Te, y, uu);
+            if (st == FMPC_FALLBACK_SHIFT) ++shifted;
+            if (st == FMPC_FALLBACK_REF) ++refs;
+            if (k > 0 && fabs(uu[1] - prev[1]) > fmpc_bank_rate * fmpc_Te * (1.0 + 1e-6) + 1e-12) lim_ok = 0;
+            if (k >= 500 && k < 505 && st != FMPC_FALLBACK_SHIFT) after_ok = 0;
+            if (k >= 505 && k < 1000 && st == FMPC_FALLBACK_SHIFT) after_ok = 0;
+            if (k < 1000) {
+                d = hypot(x[0] - fmpc_last_info()->x_ref[0], x[1] - fmpc_last_info()->x_ref[1]);
+                if (d > worst) worst = d;
+            }
+            plant_step(x, uu, fmpc_Te);
+        }
+        check(shifted > 5 && after_ok, "5 failed solves fly the last plan, shifted; solved again after", (double)shifted);
+        check(refs >= 1, "past the end of the last plan: the reference input", (double)refs);
+        check(lim_ok, "the fallback's commands are within the rate limit", 0.0);
+        check(worst < 0.5, "5 failed solves: within 0.5 m of the reference point", worst);
+        check(fmpc_last_info()->failures >= 5, "the failures are counted", (double)fmpc_last_info()->failures);
+    }
     /* 15 m to the side of the start: back within 1 m within 40 s */
     d = fly(40.0, 0.0, 15.0, 5.0, &ok, NULL);
     check(ok, "15 m off: every step solved, inside the limits", 0.0);

@@ -1,0 +1,190 @@
+"""One controller step in C, in Python and in do-mpc, measured in one run.
+
+Run: ``python benchmarks/bench_codegen.py [--modes tracking,path] [--no-dompc] [--json F]``
+(do-mpc: ``pip install do-mpc``, in the ``bench`` extra).
+
+The case is the README's: the paper reference on the 3-DOF plant under 5 m/s from the
+east, started on the reference. For each exported mode it
+
+1. generates and builds the C project (``flatmpc codegen``; CMake, the compiler's
+   Release flags) in a temporary directory and runs its benchmark program
+   (``build/flatmpc_bench 3``: three flights of the reference in C, every step timed with
+   ``CLOCK_MONOTONIC``): the C step's median and p99 [µs];
+2. flies the same case with the Python controller (``run_case``): the step's median and
+   p99 (``solve_ms_*``: the whole step, wind to command);
+3. flies it with the compiled controller through the Python simulator (ctypes), which
+   also times the call from Python, and compares the two flights' metrics.
+
+Then a do-mpc controller of the same problem (the nonlinear 3-DOF model (8.35) with the
+wind as a known parameter, 20 stages over the same 9 s, the same Q, R and rate weights,
+input boxes, IPOPT through CasADi, its default warm start) flies the first 10 s of the
+same case at the same Te = 0.01 s; its ``make_step`` is timed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import re
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from flatmpc.codegen import CompiledController, build, generate
+from flatmpc.planner import plan
+from flatmpc.runner import make_plant, run_case
+from flatmpc.scenario import load_scenario
+from flatmpc.wind import parse_wind
+
+
+def _case():
+    sc = load_scenario("paper")
+    sc = sc.with_(simulation=dataclasses.replace(sc.simulation, wind=parse_wind("5@90")))
+    return sc, plan(sc.mission, sc.limits, sc.planner).trajectory
+
+
+def c_bench(project: Path) -> dict[str, float]:
+    r = subprocess.run([str(project / "build" / "flatmpc_bench"), "3"], capture_output=True,
+                       text=True, check=True)
+    med = float(re.search(r"^median ([0-9.]+) us$", r.stdout, re.M).group(1))
+    p99 = float(re.search(r"^p99 ([0-9.]+) us$", r.stdout, re.M).group(1))
+    rms = float(re.search(r"rms ([0-9.]+) m", r.stdout).group(1))
+    return {"median_us": med, "p99_us": p99, "distance_rms_m": rms}
+
+
+def dompc_steps(sc, traj, seconds: float = 10.0) -> dict[str, float]:
+    """do-mpc's ``make_step`` on the first ``seconds`` of the case (see the module notes)."""
+    import casadi as ca
+    import do_mpc
+
+    from flatmpc.linearize import air_relative_reference
+
+    c = sc.controller
+    w = sc.simulation.wind.vector
+    g = float(traj.system.g)
+    n = int(c.horizon)
+    dt = float(np.sum(c.stage_dts)) / n                 # uniform steps over the same span
+    model = do_mpc.model.Model("continuous")
+    px = model.set_variable("_x", "px")
+    py = model.set_variable("_x", "py")
+    psi = model.set_variable("_x", "psi")
+    va = model.set_variable("_u", "va")
+    phi = model.set_variable("_u", "phi")
+    ref = {k: model.set_variable("_tvp", k) for k in ("xr", "yr", "psir", "var", "phir")}
+    model.set_rhs("px", va * ca.cos(psi) + w[0])
+    model.set_rhs("py", va * ca.sin(psi) + w[1])
+    model.set_rhs("psi", g * ca.tan(phi) / va)
+    model.setup()
+    mpc = do_mpc.controller.MPC(model)
+    mpc.settings.n_horizon = n
+    mpc.settings.t_step = dt
+    mpc.settings.state_discretization = "collocation"
+    mpc.settings.store_full_solution = False
+    mpc.settings.nlpsol_opts = {"ipopt.print_level": 0, "print_time": 0, "ipopt.sb": "yes"}
+    Q, R = c.Q, c.R
+    e = (Q[0] * (px - ref["xr"]) ** 2 + Q[1] * (py - ref["yr"]) ** 2
+         + Q[2] * (psi - ref["psir"]) ** 2)
+    mpc.set_objective(mterm=e, lterm=e + R[0] * (va - ref["var"]) ** 2 + R[1] * (phi - ref["phir"]) ** 2)
+    mpc.set_rterm(va=c.rate_weight[0] / dt, phi=c.rate_weight[1] / dt)
+    lim = sc.limits
+    mpc.bounds["lower", "_u", "va"] = lim.airspeed_min
+    mpc.bounds["upper", "_u", "va"] = lim.airspeed_max
+    mpc.bounds["lower", "_u", "phi"] = -lim.bank
+    mpc.bounds["upper", "_u", "phi"] = lim.bank
+    tvp = mpc.get_tvp_template()
+    t_now = [traj.t0]
+
+    def tvp_fun(t):
+        ts = t_now[0] + dt * np.arange(n + 1)
+        xr, ur = air_relative_reference(traj.system, traj.flags(ts, 2), w, traj.state(ts))
+        for k in range(n + 1):
+            tvp["_tvp", k, "xr"], tvp["_tvp", k, "yr"], tvp["_tvp", k, "psir"] = xr[k]
+            tvp["_tvp", k, "var"], tvp["_tvp", k, "phir"] = ur[k]
+        return tvp
+
+    mpc.set_tvp_fun(tvp_fun)
+    mpc.setup()
+    plant = make_plant(sc)
+    t0 = traj.t0
+    xr0, ur0 = air_relative_reference(traj.system, traj.flags(np.array([t0]), 2), w,
+                                      traj.state(np.array([t0])))
+    plant.reset(np.array([xr0[0, 0], xr0[0, 1], 150.0]), float(xr0[0, 2]), float(ur0[0, 0]))
+    x0 = np.array(xr0[0])
+    mpc.x0 = x0
+    mpc.u0 = ur0[0]
+    mpc.set_initial_guess()
+    times, errs = [], []
+    Te = float(c.Te)
+    for k in range(int(seconds / Te)):
+        t_now[0] = t0 + k * Te
+        y = plant.output()
+        s = time.perf_counter()
+        u = mpc.make_step(np.asarray(y[:3], float).reshape(3, 1)).ravel()
+        times.append(time.perf_counter() - s)
+        plant.step(u, Te)
+        xr, _ = air_relative_reference(traj.system, traj.flags(np.array([t_now[0] + Te]), 2), w,
+                                       traj.state(np.array([t_now[0] + Te])))
+        errs.append(float(np.hypot(*(plant.output()[:2] - xr[0, :2]))))
+    return {"median_ms": 1e3 * statistics.median(times),
+            "p99_ms": 1e3 * float(np.percentile(times, 99)), "steps": len(times),
+            "tracking_rms_m": float(np.sqrt(np.mean(np.square(errs)))),
+            "dt_pred": dt, "version": do_mpc.__version__}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--modes", default="tracking,path")
+    ap.add_argument("--no-dompc", action="store_true")
+    ap.add_argument("--dompc-seconds", type=float, default=10.0)
+    ap.add_argument("--json", metavar="FILE")
+    a = ap.parse_args(argv)
+    sc, traj = _case()
+    out: dict[str, dict] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for mode in a.modes.split(","):
+            d = Path(tmp) / mode
+            t = time.perf_counter()
+            generate(sc, traj, mode, d)
+            build(d)
+            t_build = time.perf_counter() - t
+            cb = c_bench(d)
+            _, m_py = run_case(sc, traj, mode)
+            _, m_c = run_case(sc, traj, mode,
+                              controller_factory=lambda s, tr, d=d: CompiledController(d, tr))
+            diff = max(abs(getattr(m_py, k) - getattr(m_c, k)) for k in
+                       ("path_error_rms_m", "path_error_max_m", "tracking_error_rms_m",
+                        "max_waypoint_miss_m"))
+            out[mode] = {"c": cb, "generate_and_build_s": t_build,
+                         "python": {"median_ms": m_py.solve_ms_median, "p99_ms": m_py.solve_ms_p99,
+                                    "path_error_rms_m": m_py.path_error_rms_m},
+                         "c_via_ctypes": {"median_ms": m_c.solve_ms_median,
+                                          "p99_ms": m_c.solve_ms_p99,
+                                          "path_error_rms_m": m_c.path_error_rms_m},
+                         "metrics_max_abs_diff_m": diff}
+            print(f"{mode:9s} C {cb['median_us']:6.1f} us median, p99 {cb['p99_us']:6.1f} us | "
+                  f"Python {1e3 * m_py.solve_ms_median:6.1f} us, p99 {1e3 * m_py.solve_ms_p99:6.1f} us | "
+                  f"C by ctypes {1e3 * m_c.solve_ms_median:5.1f} us | metrics differ by {diff:.2g} m "
+                  f"(generate + build {t_build:.1f} s)", flush=True)
+    if not a.no_dompc:
+        try:
+            r = dompc_steps(sc, traj, a.dompc_seconds)
+        except ImportError as e:
+            print(f"do-mpc: not installed ({e}); pip install do-mpc", file=sys.stderr)
+        else:
+            out["do-mpc"] = r
+            print(f"do-mpc {r['version']} (IPOPT, {r['steps']} steps of {r['dt_pred']:.2f} s "
+                  f"collocation): median {r['median_ms']:.1f} ms, p99 {r['p99_ms']:.1f} ms; "
+                  f"tracking rms {r['tracking_rms_m']:.3f} m over {a.dompc_seconds:g} s")
+    if a.json:
+        Path(a.json).write_text(json.dumps(out, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
