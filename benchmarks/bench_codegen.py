@@ -64,6 +64,7 @@ def dompc_steps(sc, traj, seconds: float = 10.0) -> dict[str, float]:
     import do_mpc
 
     from flatmpc.linearize import air_relative_reference
+    from flatmpc.mpc import WindTiming, controller_sampler
 
     c = sc.controller
     w = sc.simulation.wind.vector
@@ -98,11 +99,19 @@ def dompc_steps(sc, traj, seconds: float = 10.0) -> dict[str, float]:
     mpc.bounds["lower", "_u", "phi"] = -lim.bank
     mpc.bounds["upper", "_u", "phi"] = lim.bank
     tvp = mpc.get_tvp_template()
+    # the same wind-aware reference at the same wind-feasible timing as flatmpc's controllers
+    sampler = controller_sampler(traj, c)
+    timing = WindTiming(sampler, sc.limits)
+    timing.update(w)
     t_now = [traj.t0]
 
+    def ref_at(tau, offsets):
+        taus = timing.advance(tau, offsets)
+        taus[0] = tau
+        return sampler.reference(taus, w, *timing.rate(taus))
+
     def tvp_fun(t):
-        ts = t_now[0] + dt * np.arange(n + 1)
-        xr, ur = air_relative_reference(traj.system, traj.flags(ts, 2), w, traj.state(ts))
+        xr, ur = ref_at(t_now[0], dt * np.arange(n + 1))
         for k in range(n + 1):
             tvp["_tvp", k, "xr"], tvp["_tvp", k, "yr"], tvp["_tvp", k, "psir"] = xr[k]
             tvp["_tvp", k, "var"], tvp["_tvp", k, "phir"] = ur[k]
@@ -122,14 +131,14 @@ def dompc_steps(sc, traj, seconds: float = 10.0) -> dict[str, float]:
     times, errs = [], []
     Te = float(c.Te)
     for k in range(int(seconds / Te)):
-        t_now[0] = t0 + k * Te
+        if k:
+            t_now[0] = float(timing.advance(t_now[0], Te))
         y = plant.output()
         s = time.perf_counter()
         u = mpc.make_step(np.asarray(y[:3], float).reshape(3, 1)).ravel()
         times.append(time.perf_counter() - s)
         plant.step(u, Te)
-        xr, _ = air_relative_reference(traj.system, traj.flags(np.array([t_now[0] + Te]), 2), w,
-                                       traj.state(np.array([t_now[0] + Te])))
+        xr, _ = ref_at(float(timing.advance(t_now[0], Te)), np.zeros(1))
         errs.append(float(np.hypot(*(plant.output()[:2] - xr[0, :2]))))
     return {"median_ms": 1e3 * statistics.median(times),
             "p99_ms": 1e3 * float(np.percentile(times, 99)), "steps": len(times),
@@ -147,7 +156,7 @@ def main(argv=None) -> int:
     sc, traj = _case()
     out: dict[str, dict] = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for mode in a.modes.split(","):
+        for mode in [m for m in a.modes.split(",") if m]:
             d = Path(tmp) / mode
             t = time.perf_counter()
             generate(sc, traj, mode, d)

@@ -71,6 +71,24 @@ def test_compiled_controller_equals_python(case, projects, mode):
 
 
 @needs_cc
+@pytest.mark.slow
+def test_compiled_controller_equals_python_on_6dof_in_turbulence(case, tmp_path):
+    """The turn-gain map (k != 1), the gust in the model and the capture, on the 6-DOF plant."""
+    sc, tr = case
+    sc = sc.with_(simulation=dataclasses.replace(sc.simulation, plant="6dof", wind=parse_wind("8@45"),
+                                                 gusts="moderate", seed=3))
+    proj = generate(sc, tr, "path", tmp_path / "p6")
+    assert proj.manifest["turn_gain"] != 1.0
+    build(proj.path)
+    _, m_py = run_case(sc, tr, "path")
+    _, m_c = run_case(sc, tr, "path",
+                      controller_factory=lambda s, t: CompiledController(proj.path, t))
+    assert m_py.path_error_rms_m > 1.0              # a real disturbance, not the nominal case
+    for k in COMPARED:
+        assert abs(getattr(m_c, k) - getattr(m_py, k)) <= 1e-4, k
+
+
+@needs_cc
 def test_build_has_no_warning_in_our_code(projects):
     for d in projects.values():
         log = (d / "build" / "build.log").read_text()

@@ -1,6 +1,7 @@
 /*
  * flatmpc exported controller: benchmark. Flies the generated scenario's reference with
- * the 3-DOF coordinated-turn model (8.35) in C (RK4, 4 substeps per period, inputs
+ * the 3-DOF coordinated-turn model (8.35) in C (its turn rate times the turn-rate gain
+ * the controller was generated with; RK4, 4 substeps per period, inputs
  * saturated at the plant, the scenario's steady wind), from the start on the reference,
  * and prints the wall time of fmpc_step: median and p99 over the flight.
  *
@@ -22,7 +23,7 @@ static double times_us[3 * MAX_STEPS];
 static void plant_f(const double x[3], const double u[2], double f[3]) {
     f[0] = u[0] * cos(x[2]) + fmpc_sim_wind[0];
     f[1] = u[0] * sin(x[2]) + fmpc_sim_wind[1];
-    f[2] = fmpc_g * tan(u[1]) / u[0];
+    f[2] = fmpc_turn_k * fmpc_g * tan(u[1]) / u[0];     /* the turn-rate gain of the generated plant */
 }
 
 static void plant_step(double x[3], const double u[2], double dt) {

@@ -26,7 +26,7 @@ static void plant_step(double x[3], const double u[2], double dt) {
             for (i = 0; i < 3; ++i) xt[i] = x[i] + (j == 0 ? 0.0 : a * k[j - 1][i]);
             k[j][0] = u[0] * cos(xt[2]) + fmpc_sim_wind[0];
             k[j][1] = u[0] * sin(xt[2]) + fmpc_sim_wind[1];
-            k[j][2] = fmpc_g * tan(u[1]) / u[0];
+            k[j][2] = fmpc_turn_k * fmpc_g * tan(u[1]) / u[0];   /* the gain the controller was made for */
         }
         for (i = 0; i < 3; ++i) x[i] += (h / 6.0) * (k[0][i] + 2.0 * k[1][i] + 2.0 * k[2][i] + k[3][i]);
     }
