@@ -73,10 +73,15 @@ def test_compiled_controller_equals_python(case, projects, mode):
 @needs_cc
 @pytest.mark.slow
 def test_compiled_controller_equals_python_on_6dof_in_turbulence(case, tmp_path):
-    """The turn-gain map (k != 1), the gust in the model and the capture, on the 6-DOF plant."""
+    """The turn-gain map (k != 1), the gust in the model and the capture, on the 6-DOF plant.
+
+    With OSQP's termination test every iteration: with the default, every 10, rounding
+    differences between NumPy and C move where the test stops in a few steps, and this
+    turbulent flight carries them to 3 mm of path error rms (README, "Embedded C export")."""
     sc, tr = case
     sc = sc.with_(simulation=dataclasses.replace(sc.simulation, plant="6dof", wind=parse_wind("8@45"),
-                                                 gusts="moderate", seed=3))
+                                                 gusts="moderate", seed=3),
+                  controller=dataclasses.replace(sc.controller, osqp_check_termination=1))
     proj = generate(sc, tr, "path", tmp_path / "p6")
     assert proj.manifest["turn_gain"] != 1.0
     build(proj.path)

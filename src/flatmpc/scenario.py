@@ -254,6 +254,13 @@ class ControllerSettings:
         wind-aware reference when the mean wind estimate moved more than this from theirs
         [m/s] (a rebuild costs ~2.5 ms; the reference itself always flies the current
         estimate).
+    osqp_check_termination : int
+        OSQP tests for termination every this many iterations, >= 1 (the exported C
+        controller uses the same). Every 10 (default): on the 6-DOF plant in turbulence,
+        where a step's QP takes tens of iterations, a test every iteration doubles the
+        step (C: 62 → 132 µs median, 0.37 → 0.78 ms p99; Python p99 0.55 → 0.9 ms), while
+        on the 3-DOF paper case, where it converges in 2–9 iterations, 1 is the fastest
+        (C: 14.7 µs against 36 µs median); ``benchmarks/bench_codegen.py`` measures both.
     """
 
     Te: float = 0.01
@@ -282,6 +289,7 @@ class ControllerSettings:
     gust_decay_s: float = 6.0
     turn_gain: str | float = "identify"
     wind_tol: float = 0.5
+    osqp_check_termination: int = 10
 
     def __post_init__(self) -> None:
         _num("controller.Te", self.Te, lo=0.0, lo_open=True)
@@ -347,6 +355,7 @@ class ControllerSettings:
         _num("controller.gust_filter_s", self.gust_filter_s, lo=0.0, lo_open=True)
         _num("controller.gust_decay_s", self.gust_decay_s, lo=0.0)
         _num("controller.wind_tol", self.wind_tol, lo=0.0)
+        _int("controller.osqp_check_termination", self.osqp_check_termination, lo=1)
         tg = self.turn_gain
         if tg not in ("identify", "estimate"):
             if isinstance(tg, bool) or not isinstance(tg, (int, float)) or not 0.5 <= tg <= 2.0:

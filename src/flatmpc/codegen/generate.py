@@ -301,7 +301,8 @@ def generate(scenario: Scenario, trajectory: Trajectory, mode: str, out: str | P
                 "mode": mode, "scenario": scenario.name,
                 "trajectory": trajectory_digest(trajectory), "t0": trajectory.t0,
                 "tf": trajectory.tf, "horizon": N, "stage_dts": [float(v) for v in h],
-                "n_lin": table.n_lin, "turn_gain": turn_k, "qp": {"variables": mpc.n_var,
+                "n_lin": table.n_lin, "turn_gain": turn_k,
+                "osqp_check_termination": int(mpc._settings["check_termination"]), "qp": {"variables": mpc.n_var,
                                                                  "constraints": mpc.n_con},
                 "grid": {"reference_step_s": sampler.h, "points": n_grid},
                 "start": start, "wind": [float(v) for v in wind]}

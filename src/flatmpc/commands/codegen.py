@@ -28,6 +28,10 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "wind itself; default: the scenario's)")
     p.add_argument("--plant", choices=("3dof", "6dof"), default=None,
                    help="plant whose turn-rate gain the controller uses (default: the scenario's)")
+    p.add_argument("--check-termination", type=int, default=None, metavar="N",
+                   help="OSQP's termination test every N iterations (default: the scenario's "
+                        "controller.osqp_check_termination, 10; 1 is faster in calm air, "
+                        "slower in turbulence)")
     p.add_argument("--force", action="store_true", help="overwrite an existing project")
     p.add_argument("--build", action="store_true",
                    help="also build it with CMake (in DIR/build) and run its unit test")
@@ -45,6 +49,17 @@ def run(args: argparse.Namespace) -> int:
     for name in ("gusts", "noise", "delay_steps", "nan_rate", "outlier_rate", "seed"):
         setattr(args, name, None)
     sc = _override(load_scenario(args.scenario), args)
+    if args.check_termination is not None:
+        import dataclasses
+
+        from ..errors import ScenarioError
+
+        try:
+            sc = sc.with_(controller=dataclasses.replace(
+                sc.controller, osqp_check_termination=args.check_termination))
+        except ScenarioError as e:
+            raise ScenarioError(str(e).replace("controller.osqp_check_termination",
+                                               "--check-termination")) from None
     print_warnings("codegen", sc)
     traj = plan(sc.mission, sc.limits, sc.planner).trajectory.with_origin(sc.origin)
     proj = generate(sc, traj, args.mode, args.out, force=args.force)

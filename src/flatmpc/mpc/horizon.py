@@ -188,6 +188,11 @@ class Models:
         self.timing = (WindTiming(self.sampler, problem.limits)
                        if s.timing == "wind-feasible" and s.wind_reference else None)
         self.rebuilds = 0
+        self._Q, self._R = problem.Q, problem.R
+        self._riccati = s.terminal == "riccati"
+        self._P: dict[float, np.ndarray] = {}
+        self._last_dt = float(h[-1])
+        self._warm_terminal()
         self._alpha_column = problem.alpha_column
         self._b2: np.ndarray | None = None
         self._b2_key = -1
@@ -209,8 +214,27 @@ class Models:
                 return False
             for tab in self.tables.values():
                 tab.rebuild(w_ref)
+        self._warm_terminal()
         self.rebuilds += 1
         return True
+
+    def _warm_terminal(self) -> None:
+        """The Riccati terminal weights of every cell of the last stage's table, at once
+        (:meth:`~flatmpc.linearize.LinearizationTable.terminal_costs`), at construction
+        and after each rebuild: 100 cells take about 1.8 ms together, one cell alone
+        0.34–0.44 ms, which every step that changed cells paid before (those steps set
+        the 6-DOF campaign's p99 step)."""
+        self._P = {}
+        if self._riccati:
+            self.terminal_weight(self._last_dt, 0)
+
+    def terminal_weight(self, dt: float, cell: int) -> np.ndarray:
+        """The Riccati terminal weight ``P_j`` of cell ``j`` of the table of step ``dt``
+        (every cell of that table computed on first use after a rebuild)."""
+        P = self._P.get(dt)
+        if P is None:
+            P = self._P[dt] = self.tables[dt].terminal_costs(self._Q, self._R)
+        return P[cell]
 
     def rate(self, tau: float) -> float:
         """``dτ/dt`` of the reference at ``τ`` (σ of the wind-feasible timing, else 1)."""
@@ -378,8 +402,7 @@ class Horizon:
             np.multiply(m.alpha_column_unit()[cells], self.h[:, None], out=self.B[:, :, nu])
         if not self._riccati:
             return True, None
-        last = m.tables[float(self.h[-1])]
-        self.P = last.terminal_cost(self.problem.Q, self.problem.R, int(cells[-1]))
+        self.P = m.terminal_weight(float(self.h[-1]), int(cells[-1]))
         return True, self.P
 
     def f_d(self, x: np.ndarray, u: np.ndarray, w: np.ndarray,
@@ -459,5 +482,6 @@ class Horizon:
         up = u_prev if u_prev_qp is None else u_prev_qp
         if self._about_reference:
             return self.mpc.solve(x, up, self.A, self.B, None, x_ref, uq, P=P,
-                                  model_changed=changed, c=c)
-        return self.mpc.solve(x, up, self.A, self.B, c, x_ref, uq, P=P, model_changed=changed)
+                                  model_changed=changed, c=c, check_P=False)
+        return self.mpc.solve(x, up, self.A, self.B, c, x_ref, uq, P=P, model_changed=changed,
+                              check_P=False)

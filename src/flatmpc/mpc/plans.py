@@ -67,8 +67,6 @@ class PlanStrategy:
     alpha_input = False
     #: Whether α varies (then the horizon may adapt, Remark 8.8).
     uses_alpha = False
-    #: OSQP settings of this strategy's QPs over :data:`~flatmpc.mpc.qp.DEFAULT_OSQP`.
-    osqp_overrides: dict[str, Any] = {}
 
     def __init__(self, problem: Problem, path: Any) -> None:
         self.problem = problem
@@ -122,11 +120,6 @@ class SpeedSearch(PlanStrategy):
     """
 
     uses_alpha = True
-    #: The probes are solved from the warm start of another α and take tens of iterations,
-    #: where a termination test every iteration (the default) costs more than it saves:
-    #: on the paper case the step's median was 1.36–1.81 ms with a test every iteration
-    #: against 0.92–1.16 ms with one every 10 (``benchmarks/table_modes.py``).
-    osqp_overrides: dict[str, Any] = {"check_termination": 10}
 
     def __init__(self, problem: Problem, path: Any) -> None:
         super().__init__(problem, path)

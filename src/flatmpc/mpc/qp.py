@@ -56,10 +56,8 @@ __all__ = ["DEFAULT_OSQP", "LinearMPC", "MPCSolution", "SOLVED_STATUSES"]
 
 
 #: OSQP settings used unless overridden (deviation variables: absolute tolerances in m, rad).
-#: The termination test runs every iteration: warm-started from the last step's plan, the
-#: QP of one step mostly converges in 2–9 iterations, and a test every 10 made it run 10
-#: (the C controller's step: 14.7 µs median against 36 µs, ``benchmarks/bench_codegen.py``;
-#: the path errors of ``benchmarks/table_modes.py`` stay within 0.3 mm).
+#: The termination test every 10 iterations is ``controller.osqp_check_termination``'s
+#: default (:class:`~flatmpc.scenario.ControllerSettings` has why).
 DEFAULT_OSQP: dict[str, Any] = {
     "verbose": False,
     "eps_abs": 1e-4,
@@ -68,7 +66,7 @@ DEFAULT_OSQP: dict[str, Any] = {
     "polishing": False,
     "warm_starting": True,
     "adaptive_rho": True,
-    "check_termination": 1,
+    "check_termination": 10,
 }
 
 _SOLVED = int(osqp.SolverStatus.OSQP_SOLVED)
@@ -496,7 +494,7 @@ class LinearMPC:
     def solve(self, x0: np.ndarray, u_prev: np.ndarray, A: np.ndarray, B: np.ndarray,
               d: np.ndarray | None, x_ref: np.ndarray, u_ref: np.ndarray,
               P: np.ndarray | None = None, model_changed: bool | None = None,
-              c: np.ndarray | None = None) -> MPCSolution:
+              c: np.ndarray | None = None, check_P: bool = True) -> MPCSolution:
         """Solve the QP for one control step.
 
         Parameters
@@ -521,6 +519,9 @@ class LinearMPC:
             The model's one-step residual along the reference,
             ``c_k = A_k x_k^ref + B_k u_k^ref + d_k − x_{k+1}^ref``, when the caller has it
             directly (then ``d`` is not used).
+        check_P : bool
+            Validate a new ``P`` (shape, finite, symmetric); ``False`` for a caller whose
+            ``P`` is symmetric by construction (the Riccati weights).
 
         Returns
         -------
@@ -544,7 +545,7 @@ class LinearMPC:
             self._Ax[self._posB] = self._negB
             upd["Ax"] = self._Ax
         if P is not None and not np.array_equal(P, self._P_term):
-            self._P_term = self._check_P(P)
+            self._P_term = self._check_P(P) if check_P else np.array(P, float)
             self._Px[self._p_term_pos] = (2.0 * self._scale) * self._P_term[self._p_term_iu, self._p_term_ju]
             upd["Px"] = self._Px
         # --- vectors (written in place into l, u, q) -----------------------------------------
