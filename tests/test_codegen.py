@@ -176,3 +176,16 @@ def test_generated_files(case, tmp_path):
     assert m["mode"] == "tracking" and m["horizon"] == sc.controller.horizon
     data = (proj.path / "src" / "flatmpc_data.h").read_text()
     assert f"#define FMPC_SPL_NT {tr.spline.t.size}" in data
+
+
+def test_check_termination_setting_reaches_osqp_and_the_export(case, tmp_path):
+    from flatmpc.mpc import PathMPC
+
+    sc, tr = case
+    assert PathMPC(tr, sc.limits, sc.controller).mpc._settings["check_termination"] == 10
+    c1 = dataclasses.replace(sc.controller, osqp_check_termination=1)
+    assert PathMPC(tr, sc.limits, c1).mpc._settings["check_termination"] == 1
+    proj = generate(sc.with_(controller=c1), tr, "path", tmp_path / "p")
+    assert proj.manifest["osqp_check_termination"] == 1
+    with pytest.raises(ScenarioError, match="osqp_check_termination: expected an integer >= 1"):
+        dataclasses.replace(sc.controller, osqp_check_termination=0)
