@@ -32,7 +32,10 @@ distance keeps decreasing all the way to it.
 The first search, :meth:`ClosestPoint.reset`, is *global* over
 ``[t_start, t_start + initial_window_s]`` (the whole reference by default): a vehicle
 that starts far from the reference (the chapter's (−30, −800) of Fig. 8.9) joins the
-path at its closest point, wherever that is.
+path at its closest point, wherever that is. A near-tie (within 1 m or 25 %) goes to the
+earliest pass: a closed mission (a survey that returns home) ends where it starts, and
+a vehicle near home would otherwise join at the end and skip the whole mission (the
+Zurich survey from 15 m east of home: 15 m from the start, 12.4 m from the return leg).
 
 :class:`Retimer` combines (8.20) with the virtual-time update ``τ ← τ + α·Te`` of
 (8.34) under a :class:`RetimingPolicy`: re-time every step (the chapter's (8.21)), or only
@@ -131,6 +134,11 @@ class ClosestPoint:
     ``(z, ż, z̈)``; a few tens of µs, independent of the length of the reference.
     """
 
+    #: The global first search (:meth:`reset`) takes the earliest pass whose distance is
+    #: within ``max(TIE_M, TIE_FRACTION · d_min)`` of the closest one ``d_min`` [m, -].
+    TIE_M = 1.0
+    TIE_FRACTION = 0.25
+
     def __init__(self, trajectory: Trajectory, window_s: float = 5.0, table_dt: float = 0.05,
                  initial_window_s: float | None = None, tol: float = 1e-7,
                  max_iter: int = 8) -> None:
@@ -181,7 +189,7 @@ class ClosestPoint:
         """
         lo = self._check_tau("t_start", self.t0 if t_start is None else t_start)
         hi = self.tf if self.initial_window_s is None else min(lo + self.initial_window_s, self.tf)
-        return self._search(position, lo, hi)
+        return self._search(position, lo, hi, earliest=True)
 
     def update(self, position: np.ndarray, tau_prev: float) -> float:
         """τ_c of (8.20) searched in ``[τ_prev, min(τ_prev + window_s, t_f)]``.
@@ -218,7 +226,7 @@ class ClosestPoint:
             raise ScenarioError(f"{name}: expected a finite time in s, got {tau!r}")
         return min(max(tau, self.t0), self.tf)
 
-    def _search(self, position: np.ndarray, lo: float, hi: float) -> float:
+    def _search(self, position: np.ndarray, lo: float, hi: float, earliest: bool = False) -> float:
         px, py = float(position[0]), float(position[1])
         if not (math.isfinite(px) and math.isfinite(py)):
             self.distance = float("nan")
@@ -228,7 +236,18 @@ class ClosestPoint:
         i1 = min(int(math.ceil((hi - self.t0) / self._dt - 1e-12)), self._n - 1)
         dx = self._zx[i0:i1 + 1] - px
         dy = self._zy[i0:i1 + 1] - py
-        j = int(np.argmin(dx * dx + dy * dy))
+        d2 = dx * dx + dy * dy
+        j = int(np.argmin(d2))
+        if earliest:
+            # a near-tie goes to the earliest pass: the first entry within TIE of the
+            # closest, then down to its local minimum (a closed mission ends where it
+            # starts; joining at its end would skip the whole mission)
+            dm = math.sqrt(float(d2[j]))
+            lim = (dm + max(self.TIE_M, self.TIE_FRACTION * dm)) ** 2
+            k = int(np.argmax(d2 <= lim))
+            while k + 1 < d2.size and d2[k + 1] < d2[k]:
+                k += 1
+            j = k
         i = i0 + j
         ti = self._tlist[i]
         # bracket: the two table intervals around the best entry, inside the window

@@ -615,7 +615,7 @@ static double cp_refine(double t, double a, double b, double px, double py) {
     return cp_finish(t, px, py);
 }
 
-static double cp_search(double px, double py, double lo, double hi) {
+static double cp_search(double px, double py, double lo, double hi, int earliest) {
     int i0, i1, i, ib;
     double best = INFINITY, ti, a, b, t;
     if (!(isfinite(px) && isfinite(py))) { ck.distance = NAN; return lo; }
@@ -627,6 +627,21 @@ static double cp_search(double px, double py, double lo, double hi) {
     for (i = i0; i <= i1; ++i) {
         double dx = cp_zx[i] - px, dy = cp_zy[i] - py, d2 = dx * dx + dy * dy;
         if (d2 < best) { best = d2; ib = i; }
+    }
+    if (earliest) {            /* a near-tie goes to the earliest pass (a closed mission) */
+        double dm = sqrt(best), lim = dm + dmax(1.0, 0.25 * dm);
+        lim *= lim;
+        for (i = i0; i <= i1; ++i) {
+            double dx = cp_zx[i] - px, dy = cp_zy[i] - py;
+            if (dx * dx + dy * dy <= lim) break;
+        }
+        ib = i;
+        while (ib < i1) {
+            double dx0 = cp_zx[ib] - px, dy0 = cp_zy[ib] - py;
+            double dx1 = cp_zx[ib + 1] - px, dy1 = cp_zy[ib + 1] - py;
+            if (!(dx1 * dx1 + dy1 * dy1 < dx0 * dx0 + dy0 * dy0)) break;
+            ++ib;
+        }
     }
     ti = cp_t[ib];
     a = dmax(ib > 0 ? cp_t[ib - 1] : ti, lo);
@@ -651,7 +666,7 @@ static void clock_init(void) {
 
 static double clock_reset(double t0, const double y0[6]) {
     if (fmpc_clock_retimed) {
-        ck.tau = cp_search(y0[0], y0[1], fmpc_t0, fmpc_tf);
+        ck.tau = cp_search(y0[0], y0[1], fmpc_t0, fmpc_tf, 1);
         ck.tau_c = ck.tau;
     } else {
         ck.tau = t0;
@@ -679,7 +694,7 @@ static double clock_advance(const double y[6], double dt) {
             if (!(d > thr)) { ck.tau = pred; ck.tau_c = NAN; ck.distance = d; return pred; }
         }
         lo = clamp_tau(prev);
-        ck.tau = cp_search(y[0], y[1], lo, dmin(lo + fmpc_cp_window, fmpc_tf));
+        ck.tau = cp_search(y[0], y[1], lo, dmin(lo + fmpc_cp_window, fmpc_tf), 0);
         ck.tau_c = ck.tau;
         return ck.tau;
     }
