@@ -573,23 +573,6 @@ class LinearizationTable:
             self._P_cache[key] = P
         return P
 
-    def terminal_cost(self, Q: np.ndarray, R: np.ndarray, j: int) -> np.ndarray:
-        """``P_j (n_x, n_x)`` of one cell (:meth:`terminal_costs`), computed on first use
-        and cached until the next :meth:`rebuild`: a controller needs the cells it visits,
-        not all of them at every rebuild (200 DAREs take ~3 ms, one ~0.1 ms)."""
-        Qd = np.diag(np.asarray(Q, float))
-        Rd = np.diag(np.asarray(R, float))
-        key = b"cell" + Qd.tobytes() + Rd.tobytes()
-        full = self._P_cache.get(Qd.tobytes() + Rd.tobytes())
-        if full is not None:
-            return full[j]
-        P = self._P_cache.get(key)
-        if P is None:
-            P = self._P_cache[key] = np.full((self.n_lin, self.system.n_x, self.system.n_x), np.nan)
-        if np.isnan(P[j, 0, 0]):
-            P[j] = dare_batch(self.A[j:j + 1], self.B[j:j + 1], Qd, Rd)[0]
-        return P[j]
-
     # --- linearization error (8.17) ---------------------------------------------------------
     def residual(self, j: np.ndarray, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """``β_j(x, u) = f^d(x, u) − (A_j x + B_j u + d_j)`` (8.12), at wind ``w_0``, ``(m, n_x)``."""

@@ -104,27 +104,18 @@ def _check_supported(scenario: Scenario, mode: str) -> None:
         raise ScenarioError("events: the C export flies one reference; this scenario replans")
 
 
-def _c_array(name: str, ctype: str, values: Any) -> str:
-    a = np.asarray(values).ravel()
-    if ctype == "double":
-        body = ", ".join(repr(float(v)) if math.isfinite(float(v)) else
-                         ("INFINITY" if v > 0 else "-INFINITY") for v in a)
-    else:
-        body = ", ".join(str(int(v)) for v in a)
-    if a.size == 0:
-        body = "0"
-    lines = []
-    chunk = body.split(", ")
-    for i in range(0, len(chunk), 6):
-        lines.append("    " + ", ".join(chunk[i:i + 6]))
-    return f"const {ctype} {name}[{max(a.size, 1)}] = {{\n" + ",\n".join(lines) + "\n};\n"
-
-
 def _c_double(v: float) -> str:
     v = float(v)
     if math.isinf(v):
         return "INFINITY" if v > 0 else "-INFINITY"
     return repr(v)
+
+
+def _c_array(name: str, ctype: str, values: Any) -> str:
+    a = np.asarray(values).ravel()
+    items = [_c_double(v) if ctype == "double" else str(int(v)) for v in a] or ["0"]
+    lines = ["    " + ", ".join(items[i:i + 6]) for i in range(0, len(items), 6)]
+    return f"const {ctype} {name}[{len(items)}] = {{\n" + ",\n".join(lines) + "\n};\n"
 
 
 def generate(scenario: Scenario, trajectory: Trajectory, mode: str, out: str | Path,
@@ -194,7 +185,7 @@ def generate(scenario: Scenario, trajectory: Trajectory, mode: str, out: str | P
     # the benchmark's flight: on the reference at t0, crabbed into the scenario's wind
     heading0, airspeed0 = join_state(scenario, trajectory, trajectory.t0)
     p0 = trajectory.flat(trajectory.t0)[0]
-    h0 = float(trajectory.altitude_at(trajectory.t0)[0]) if hasattr(trajectory, "altitude_at") else 0.0
+    h0 = float(trajectory.altitude_at(trajectory.t0)[0])
     start = [float(p0[0]), float(p0[1]), heading0, h0, airspeed0, 0.0]
     wind = scenario.simulation.wind.vector
     cp = clock.closest if retimed else None
@@ -256,8 +247,6 @@ def generate(scenario: Scenario, trajectory: Trajectory, mode: str, out: str | P
              "FMPC_SPL_NC": nc, "FMPC_GRID_N": n_grid, "FMPC_CP_N": n_cp,
              "FMPC_NLIN": table.n_lin, "FMPC_NTAB": len(dts), "FMPC_NVAR": mpc.n_var,
              "FMPC_NCON": mpc.n_con, "FMPC_NPX": mpc._Px.size, "FMPC_NAX": mpc._Ax.size}
-    if retimed and abs(cp._dt * (n_cp - 1) - (trajectory.tf - trajectory.t0)) > 1e-9:
-        raise ScenarioError("clock: unexpected closest-point table")   # pragma: no cover
 
     if out.exists() and force:
         shutil.rmtree(out)

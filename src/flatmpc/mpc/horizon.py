@@ -190,7 +190,6 @@ class Models:
         self.rebuilds = 0
         self._Q, self._R = problem.Q, problem.R
         self._riccati = s.terminal == "riccati"
-        self._P: dict[float, np.ndarray] = {}
         self._last_dt = float(h[-1])
         self._warm_terminal()
         self._alpha_column = problem.alpha_column
@@ -223,18 +222,14 @@ class Models:
         (:meth:`~flatmpc.linearize.LinearizationTable.terminal_costs`), at construction
         and after each rebuild: 100 cells take about 1.8 ms together, one cell alone
         0.34–0.44 ms, which every step that changed cells paid before (those steps set
-        the 6-DOF campaign's p99 step)."""
-        self._P = {}
+        the 6-DOF campaign's p99 step). The table keeps them until its next rebuild."""
         if self._riccati:
             self.terminal_weight(self._last_dt, 0)
 
     def terminal_weight(self, dt: float, cell: int) -> np.ndarray:
         """The Riccati terminal weight ``P_j`` of cell ``j`` of the table of step ``dt``
         (every cell of that table computed on first use after a rebuild)."""
-        P = self._P.get(dt)
-        if P is None:
-            P = self._P[dt] = self.tables[dt].terminal_costs(self._Q, self._R)
-        return P[cell]
+        return self.tables[dt].terminal_costs(self._Q, self._R)[cell]
 
     def rate(self, tau: float) -> float:
         """``dτ/dt`` of the reference at ``τ`` (σ of the wind-feasible timing, else 1)."""

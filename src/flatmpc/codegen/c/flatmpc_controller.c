@@ -428,6 +428,16 @@ static double tl_branch[NL];
 static double tl_feat[NL][NF];
 static int rebuilds;
 
+/* the Voronoi feature space (8.16): positions, the heading on the unit circle, inputs */
+static void features(const double x[3], const double u[2], double f[NF]) {
+    f[0] = fmpc_feat_scale[0] * x[0];
+    f[1] = fmpc_feat_scale[1] * x[1];
+    f[2] = fmpc_feat_scale[2] * cos(x[2]);
+    f[3] = fmpc_feat_scale[2] * sin(x[2]);
+    f[4] = fmpc_feat_scale[3] * u[0];
+    f[5] = fmpc_feat_scale[4] * u[1];
+}
+
 static void tables_build(const double w[2], int retimed) {
     int j, b;
     for (j = 0; j < NL; ++j) {
@@ -449,12 +459,7 @@ static void tables_build(const double w[2], int retimed) {
             rk4_jacobians(x, u, w, fmpc_tab_dt[b], T->A[j], T->B[j]);
             T->P_ok[j] = 0;
         }
-        tl_feat[j][0] = fmpc_feat_scale[0] * x[0];
-        tl_feat[j][1] = fmpc_feat_scale[1] * x[1];
-        tl_feat[j][2] = fmpc_feat_scale[2] * cos(x[2]);
-        tl_feat[j][3] = fmpc_feat_scale[2] * sin(x[2]);
-        tl_feat[j][4] = fmpc_feat_scale[3] * u[0];
-        tl_feat[j][5] = fmpc_feat_scale[4] * u[1];
+        features(x, u, tl_feat[j]);
     }
 }
 
@@ -477,12 +482,7 @@ static void tables_init(void) {
 static int select_cell(const double x[3], const double u[2]) {
     double f[NF], best = INFINITY;
     int j, jb = 0, i;
-    f[0] = x[0] * fmpc_feat_scale[0];
-    f[1] = x[1] * fmpc_feat_scale[1];
-    f[2] = fmpc_feat_scale[2] * cos(x[2]);
-    f[3] = fmpc_feat_scale[2] * sin(x[2]);
-    f[4] = u[0] * fmpc_feat_scale[3];
-    f[5] = u[1] * fmpc_feat_scale[4];
+    features(x, u, f);
     for (j = 0; j < NL; ++j) {
         double d2 = 0.0;
         for (i = 0; i < NF; ++i) { double e = tl_feat[j][i] - f[i]; d2 += e * e; }
