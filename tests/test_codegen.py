@@ -73,11 +73,15 @@ def test_compiled_controller_equals_python(case, projects, mode):
 @needs_cc
 @pytest.mark.slow
 def test_compiled_controller_equals_python_on_6dof_in_turbulence(case, tmp_path):
-    """The turn-gain map (k != 1), the gust in the model and the capture, on the 6-DOF plant.
+    """The turn-gain map (k != 1), the gust in the model, the path-frame weights and the
+    capture, on the 6-DOF plant in 8 m/s and moderate turbulence.
 
-    With OSQP's termination test every iteration: with the default, every 10, rounding
-    differences between NumPy and C move where the test stops in a few steps, and this
-    turbulent flight carries them to 3 mm of path error rms (README, "Embedded C export")."""
+    With OSQP's termination test every iteration. The commands agree to rounding
+    (1e-12 at the first steps), and turbulence amplifies it: here they agreed to 1e-8
+    for the first 51 s and to 1e-4 for 58 s (the ~220 steps that stop at the iteration
+    limit apply an iterate that rounding moves), and the path error rms of the whole
+    flight to 0.3 %. With the default test every 10 iterations rounding moves where
+    the test stops in a few steps (README, "Embedded C export")."""
     sc, tr = case
     sc = sc.with_(simulation=dataclasses.replace(sc.simulation, plant="6dof", wind=parse_wind("8@45"),
                                                  gusts="moderate", seed=3),
@@ -85,12 +89,16 @@ def test_compiled_controller_equals_python_on_6dof_in_turbulence(case, tmp_path)
     proj = generate(sc, tr, "path", tmp_path / "p6")
     assert proj.manifest["turn_gain"] != 1.0
     build(proj.path)
-    _, m_py = run_case(sc, tr, "path")
-    _, m_c = run_case(sc, tr, "path",
-                      controller_factory=lambda s, t: CompiledController(proj.path, t))
+    res_py, m_py = run_case(sc, tr, "path")
+    res_c, m_c = run_case(sc, tr, "path",
+                          controller_factory=lambda s, t: CompiledController(proj.path, t))
     assert m_py.path_error_rms_m > 1.0              # a real disturbance, not the nominal case
-    for k in COMPARED:
-        assert abs(getattr(m_c, k) - getattr(m_py, k)) <= 1e-4, k
+    early = res_py.t < 40.0
+    assert early.sum() > 3000
+    assert np.max(np.abs(res_py.u[early] - res_c.u[early])) < 1e-6
+    assert m_c.completed and m_py.completed
+    assert m_c.path_error_rms_m == pytest.approx(m_py.path_error_rms_m, rel=0.02)
+    assert m_c.max_waypoint_miss_m == pytest.approx(m_py.max_waypoint_miss_m, rel=0.05)
 
 
 @needs_cc

@@ -560,11 +560,15 @@ class LinearizationTable:
     def terminal_costs(self, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
         """``P_j (N_l, n_x, n_x)``: discrete algebraic Riccati solutions of ``(A_j, B_j, Q, R)``.
 
+        ``Q`` is the diagonal ``(n_x,)`` or one weight per cell ``(N_l, n_x, n_x)``; ``R``
+        the diagonal ``(n_u,)``.
+
         The infinite-horizon LQ cost-to-go of the error dynamics frozen at each point, used
         as terminal weight ``(x_N − x_N^ref)ᵀ P_j (x_N − x_N^ref)``. All cells at once by
         :func:`dare_batch`; cached per ``(Q, R)`` until the next :meth:`rebuild`.
         """
-        Qd = np.diag(np.asarray(Q, float))
+        Qa = np.asarray(Q, float)
+        Qd = np.diag(Qa) if Qa.ndim == 1 else Qa
         Rd = np.diag(np.asarray(R, float))
         key = Qd.tobytes() + Rd.tobytes()
         P = self._P_cache.get(key)

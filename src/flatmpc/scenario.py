@@ -158,7 +158,15 @@ class ControllerSettings:
     horizon : int
         Prediction horizon ``N_p`` (steps), >= 1.
     Q : tuple of 3 floats
-        Diagonal state weights on ``(x, y, Ψ)``.
+        Diagonal state weights on ``(x, y, Ψ)`` (``Q_frame = "world"``), or on the
+        along-track error, the cross-track error and ``Ψ`` (``Q_frame = "path"``).
+    Q_frame : {"world", "path"}
+        Frame of the position weights. ``"world"``: ``Q[0]`` on the north error and
+        ``Q[1]`` on the east error. ``"path"``: ``Q[0]`` on the error along the reference
+        ground track of the selected Voronoi cell and ``Q[1]`` across it (the stage
+        weight ``Rᵀ diag(Q[0], Q[1]) R`` with ``R`` the rotation by the cell's track
+        angle, and the Riccati terminal cost of that weight); the weights change only
+        with the cell, when OSQP re-factors anyway.
     R : tuple of 2 floats
         Diagonal input weights on ``(v_a, Φ)``.
     rate_weight : tuple of 2 floats
@@ -265,7 +273,8 @@ class ControllerSettings:
 
     Te: float = 0.01
     horizon: int = 20
-    Q: tuple[float, ...] = (100.0, 100.0, 0.1)
+    Q: tuple[float, ...] = (10.0, 300.0, 0.1)
+    Q_frame: str = "path"
     R: tuple[float, ...] = (1.0e6, 1.0e5)
     rate_weight: tuple[float, ...] = (3.0e5, 3.0e4)
     rate_penalty: str = "deviation"
@@ -317,6 +326,8 @@ class ControllerSettings:
                                     f"steps or 'auto', got {self.prediction_dt!r}")
         elif self.prediction_dt is not None:
             _num("controller.prediction_dt", self.prediction_dt, lo=0.0, lo_open=True)
+        if self.Q_frame not in ("world", "path"):
+            raise ScenarioError(f"controller.Q_frame: expected 'world' or 'path', got {self.Q_frame!r}")
         if self.terminal not in ("riccati", "none"):
             raise ScenarioError(f"controller.terminal: expected 'riccati' or 'none', got {self.terminal!r}")
         if not isinstance(self.wind_model, bool):

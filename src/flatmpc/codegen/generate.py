@@ -200,6 +200,7 @@ def generate(scenario: Scenario, trajectory: Trajectory, mode: str, out: str | P
         ("double", "fmpc_a_max", lim.airspeed_rate),
         ("double", "fmpc_scale", mpc._scale), ("double", "fmpc_sps0", mpc.steps_per_stage[0]),
         ("int", "fmpc_riccati", int(s.terminal == "riccati")),
+        ("int", "fmpc_path_frame", int(prob.path_frame)),
         ("int", "fmpc_last_tab", dts.index(float(h[-1]))),
         ("int", "fmpc_use_gust_decay", int(hz._gust_decay is not None)),
         ("int", "fmpc_r_dyn", mpc._r_dyn.start), ("int", "fmpc_r_box", mpc._r_box.start),
@@ -236,6 +237,8 @@ def generate(scenario: Scenario, trajectory: Trajectory, mode: str, out: str | P
         ("int", "fmpc_posA", mpc._posA), ("int", "fmpc_posB", mpc._posB),
         ("int", "fmpc_pterm_pos", mpc._p_term_pos), ("int", "fmpc_pterm_iu", mpc._p_term_iu),
         ("int", "fmpc_pterm_ju", mpc._p_term_ju),
+        ("int", "fmpc_qstage_pos", mpc._q_stage_pos), ("int", "fmpc_qstage_i", mpc._q_stage_i),
+        ("int", "fmpc_qstage_j", mpc._q_stage_j),
         ("double", "fmpc_P0", mpc._P_term), ("double", "fmpc_Px0", mpc._Px),
         ("double", "fmpc_Ax0", mpc._Ax), ("double", "fmpc_l0", np.maximum(mpc._l, -1e30)),
         ("double", "fmpc_u0", np.minimum(mpc._u, 1e30)), ("double", "fmpc_q0", mpc._q),
@@ -246,7 +249,8 @@ def generate(scenario: Scenario, trajectory: Trajectory, mode: str, out: str | P
     sizes = {"FMPC_NX": 3, "FMPC_NU": 2, "FMPC_N": N, "FMPC_SPL_K": k, "FMPC_SPL_NT": nt,
              "FMPC_SPL_NC": nc, "FMPC_GRID_N": n_grid, "FMPC_CP_N": n_cp,
              "FMPC_NLIN": table.n_lin, "FMPC_NTAB": len(dts), "FMPC_NVAR": mpc.n_var,
-             "FMPC_NCON": mpc.n_con, "FMPC_NPX": mpc._Px.size, "FMPC_NAX": mpc._Ax.size}
+             "FMPC_NCON": mpc.n_con, "FMPC_NPX": mpc._Px.size, "FMPC_NAX": mpc._Ax.size,
+             "FMPC_NQS": mpc._q_stage_i.size}
 
     if out.exists() and force:
         shutil.rmtree(out)

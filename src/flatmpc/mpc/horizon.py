@@ -87,6 +87,10 @@ class Problem:
         self.Q = np.asarray(settings.Q, float)
         self.R = np.asarray(settings.R, float)
         self.angle_states = tuple(system.angle_states)
+        self.path_frame = settings.Q_frame == "path"
+        if self.path_frame and not is_builtin_uav(system):
+            raise ScenarioError(f"controller.Q_frame = 'path': needs the built-in UAV model "
+                                f"(position and heading states), got {type(system).__name__}")
         self.alpha_column = alpha_column
         self.n_qp_inputs = self.n_u + (alpha_column is not None)
         lo, hi = settings.alpha_bounds
@@ -146,7 +150,9 @@ class Problem:
                          du_first=du_first, du_stage=du_stage if n > 1 else None,
                          du_weight=du_w if n > 1 else None, du_weight_first=du_w1,
                          angle_states=self.angle_states, steps_per_stage=h / self.Te,
-                         rate_penalty=s.rate_penalty, osqp_settings=self.osqp_settings)
+                         rate_penalty=s.rate_penalty,
+                         coupled_states=((0, 1),) if self.path_frame else (),
+                         osqp_settings=self.osqp_settings)
 
 
 class Models:
@@ -189,6 +195,9 @@ class Models:
                        if s.timing == "wind-feasible" and s.wind_reference else None)
         self.rebuilds = 0
         self._Q, self._R = problem.Q, problem.R
+        self._path_frame = problem.path_frame
+        self._Qs: np.ndarray | None = None
+        self._Qs_key = -1
         self._riccati = s.terminal == "riccati"
         self._last_dt = float(h[-1])
         self._warm_terminal()
@@ -213,8 +222,8 @@ class Models:
                 return False
             for tab in self.tables.values():
                 tab.rebuild(w_ref)
-        self._warm_terminal()
         self.rebuilds += 1
+        self._warm_terminal()
         return True
 
     def _warm_terminal(self) -> None:
@@ -229,7 +238,28 @@ class Models:
     def terminal_weight(self, dt: float, cell: int) -> np.ndarray:
         """The Riccati terminal weight ``P_j`` of cell ``j`` of the table of step ``dt``
         (every cell of that table computed on first use after a rebuild)."""
-        return self.tables[dt].terminal_costs(self._Q, self._R)[cell]
+        Q = self.stage_weights() if self._path_frame else self._Q
+        return self.tables[dt].terminal_costs(Q, self._R)[cell]
+
+    def stage_weights(self) -> np.ndarray:
+        """The stage weight of every cell, ``(N_l, n_x, n_x)``: ``diag(Q)`` with the
+        position block ``Rᵀ diag(Q[0], Q[1]) R`` in the frame of the cell's reference
+        ground track (``Q_frame = "path"``; its ground velocity ``v_a (cos Ψ, sin Ψ) + w``
+        at the tables' wind), recomputed after a rebuild."""
+        if self._Qs is None or self._Qs_key != self.rebuilds:
+            tab = self.table
+            nl, nx = tab.x.shape
+            Qs = np.zeros((nl, nx, nx))
+            Qs[:, np.arange(nx), np.arange(nx)] = self._Q
+            psi, va = tab.x[:, 2], tab.u[:, 0]
+            vg = np.column_stack([va * np.cos(psi), va * np.sin(psi)]) + tab.wind
+            t = vg / np.linalg.norm(vg, axis=1, keepdims=True)
+            qa, qc = float(self._Q[0]), float(self._Q[1])
+            Qs[:, 0, 0] = qa * t[:, 0] ** 2 + qc * t[:, 1] ** 2
+            Qs[:, 1, 1] = qa * t[:, 1] ** 2 + qc * t[:, 0] ** 2
+            Qs[:, 0, 1] = Qs[:, 1, 0] = (qa - qc) * t[:, 0] * t[:, 1]
+            self._Qs, self._Qs_key = Qs, self.rebuilds
+        return self._Qs
 
     def rate(self, tau: float) -> float:
         """``dτ/dt`` of the reference at ``τ`` (σ of the wind-feasible timing, else 1)."""
@@ -331,6 +361,8 @@ class Horizon:
         self._fu = np.empty((n, nu))
         self.cells: np.ndarray | None = None
         self.P: np.ndarray | None = None
+        self.Q_stage: np.ndarray | None = None
+        self._path_frame = problem.path_frame
         self._key: int | None = None              # models.rebuilds the buffers are from
         s = problem.settings
         self._time_varying = s.model == "time-varying" and n > 1
@@ -395,6 +427,8 @@ class Horizon:
             self.B[ks, :, :nu] = tab.B[cells[ks]]
         if self.problem.alpha_column is not None:
             np.multiply(m.alpha_column_unit()[cells], self.h[:, None], out=self.B[:, :, nu])
+        if self._path_frame:
+            self.Q_stage = m.stage_weights()[int(cells[0])]
         if not self._riccati:
             return True, None
         self.P = m.terminal_weight(float(self.h[-1]), int(cells[-1]))
@@ -475,8 +509,9 @@ class Horizon:
             c = self.affine(x_ref, u_ref, w_mod)
         uq = u_ref[:self.n] if u_qp is None else u_qp
         up = u_prev if u_prev_qp is None else u_prev_qp
+        Qs = self.Q_stage if changed else None
         if self._about_reference:
             return self.mpc.solve(x, up, self.A, self.B, None, x_ref, uq, P=P,
-                                  model_changed=changed, c=c, check_P=False)
+                                  model_changed=changed, c=c, check_P=False, Q_stage=Qs)
         return self.mpc.solve(x, up, self.A, self.B, c, x_ref, uq, P=P, model_changed=changed,
-                              check_P=False)
+                              check_P=False, Q_stage=Qs)

@@ -194,6 +194,10 @@ class LinearMPC:
         States that are angles: their errors are wrapped to (−π, π] (the measurement is
         moved by ``2πk`` to the branch of ``x_ref[0]``; the model must be given on that
         branch). Do not put box constraints on them.
+    coupled_states : sequence of (int, int)
+        State pairs whose stage weight may be non-diagonal: their off-diagonal entries
+        are in the QP's structure, so :meth:`solve`'s ``Q_stage`` can set them (e.g. the
+        position weight in the frame of the path). Default none.
     steps_per_stage : float or array_like (N,)
         Calls to :meth:`solve` per prediction stage (``dt_pred / Te``), uniform or per
         stage; used by the fallback to shift the last plan in time.
@@ -213,6 +217,7 @@ class LinearMPC:
                  x_min: Any = None, x_max: Any = None, slack_weight: float | None = None,
                  slack_quad: float = 1.0, angle_states: tuple[int, ...] = (),
                  steps_per_stage: Any = 1.0, rate_penalty: str = "deviation",
+                 coupled_states: tuple[tuple[int, int], ...] = (),
                  osqp_settings: dict[str, Any] | None = None) -> None:
         for name, v, lo in (("n_x", n_x, 1), ("n_u", n_u, 1), ("horizon", horizon, 1)):
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
@@ -248,6 +253,15 @@ class LinearMPC:
         if rate_penalty not in ("deviation", "absolute"):
             raise ScenarioError(f"rate_penalty: expected 'deviation' or 'absolute', got {rate_penalty!r}")
         self.rate_penalty = rate_penalty
+        pairs = []
+        for pr_ in coupled_states:
+            i, j = (int(v) for v in pr_)
+            if not (0 <= i < nx and 0 <= j < nx and i != j):
+                raise ScenarioError(f"coupled_states: expected pairs of distinct state indices "
+                                    f"in [0, {nx}), got {coupled_states!r}")
+            pairs.append((min(i, j), max(i, j)))
+        self.coupled_states = tuple(sorted(set(pairs)))
+        self._Q_stage = np.diag(self.Q)
         self.angle_states = tuple(int(i) for i in angle_states)
         if any(i < 0 or i >= nx for i in self.angle_states):
             raise ScenarioError(f"angle_states: expected indices in [0, {nx}), got {angle_states!r}")
@@ -293,6 +307,10 @@ class LinearMPC:
             pr.append(col)
             pc.append(col)
             pv.append(np.full(N - 1, 2.0 * self.Q[i]))
+        for i, j in self.coupled_states:          # stage off-diagonals (set by Q_stage)
+            pr.append(ox + idx * nx + i)
+            pc.append(ox + idx * nx + j)
+            pv.append(np.full(N - 1, np.nan))
         iu, ju = np.triu_indices(nx)
         base = ox + (N - 1) * nx
         self._p_term_rows, self._p_term_cols = base + iu, base + ju
@@ -336,6 +354,13 @@ class LinearMPC:
         self._p_term_pos = np.array([Pcsc.indptr[c] + np.searchsorted(
             Pcsc.indices[Pcsc.indptr[c]:Pcsc.indptr[c + 1]], r) for r, c in zip(tr_, tc_)], int)
         self._p_term_iu, self._p_term_ju = iu, ju
+        si = [(i, i) for i in range(nx)] + list(self.coupled_states)
+        self._q_stage_i = np.array([a for a, _ in si], int)
+        self._q_stage_j = np.array([b for _, b in si], int)
+        self._q_stage_pos = np.array([[Pcsc.indptr[c] + np.searchsorted(
+            Pcsc.indices[Pcsc.indptr[c]:Pcsc.indptr[c + 1]], r)
+            for r, c in zip(ox + k * nx + self._q_stage_i, ox + k * nx + self._q_stage_j)]
+            for k in range(N - 1)], int).reshape(max(N - 1, 0), len(si))
         self._Px = np.array(Pcsc.data, float)
         self._Px[self._p_term_pos] = 2.0 * P0[iu, ju]
         self._Px *= self._scale
@@ -428,6 +453,7 @@ class LinearMPC:
             self._l[self._r_pos] = 0.0
             self._u[self._r_pos] = _INF
         self._solver = osqp.OSQP()
+        self._last_res: Any = None
         try:
             self._solver.setup(Pcsc, q, Acsc, np.maximum(self._l, -1e30), np.minimum(self._u, 1e30),
                                **self._settings)
@@ -494,7 +520,8 @@ class LinearMPC:
     def solve(self, x0: np.ndarray, u_prev: np.ndarray, A: np.ndarray, B: np.ndarray,
               d: np.ndarray | None, x_ref: np.ndarray, u_ref: np.ndarray,
               P: np.ndarray | None = None, model_changed: bool | None = None,
-              c: np.ndarray | None = None, check_P: bool = True) -> MPCSolution:
+              c: np.ndarray | None = None, check_P: bool = True,
+              Q_stage: np.ndarray | None = None) -> MPCSolution:
         """Solve the QP for one control step.
 
         Parameters
@@ -522,6 +549,9 @@ class LinearMPC:
         check_P : bool
             Validate a new ``P`` (shape, finite, symmetric); ``False`` for a caller whose
             ``P`` is symmetric by construction (the Riccati weights).
+        Q_stage : ndarray (n_x, n_x), optional
+            New stage weight of stages 1..N−1 (symmetric; its off-diagonal entries must be
+            zero except for the ``coupled_states``); values updated only if it differs.
 
         Returns
         -------
@@ -547,6 +577,12 @@ class LinearMPC:
         if P is not None and not np.array_equal(P, self._P_term):
             self._P_term = self._check_P(P) if check_P else np.array(P, float)
             self._Px[self._p_term_pos] = (2.0 * self._scale) * self._P_term[self._p_term_iu, self._p_term_ju]
+            upd["Px"] = self._Px
+        if Q_stage is not None and not np.array_equal(Q_stage, self._Q_stage):
+            self._Q_stage = np.array(Q_stage, float)
+            if self._q_stage_pos.size:
+                self._Px[self._q_stage_pos] = (2.0 * self._scale) * \
+                    self._Q_stage[self._q_stage_i, self._q_stage_j]
             upd["Px"] = self._Px
         # --- vectors (written in place into l, u, q) -----------------------------------------
         dx0 = x0 - x_ref[0]
@@ -646,7 +682,7 @@ class LinearMPC:
         ex = sol.x[1:] - x_ref[1:N + 1]
         for i in self.angle_states:
             ex[:, i] = np.pi - np.mod(np.pi - ex[:, i], _TWO_PI)
-        J = float(np.einsum("ki,ki,i->", ex[:-1], ex[:-1], self.Q))
+        J = float(np.einsum("ki,ij,kj->", ex[:-1], self._Q_stage, ex[:-1]))
         eN = ex[-1]
         J += float(eN @ self._P_term @ eN)
         du = sol.u - u_ref[:N]
@@ -661,6 +697,25 @@ class LinearMPC:
                 first -= dur[0] / self.steps_per_stage[0]
             J += float(np.sum(moves * moves * self.du_weight))
         return J + float(first @ (first * self.du_weight_first))
+
+    def iterate(self) -> tuple[np.ndarray, np.ndarray]:
+        """Copies of OSQP's last primal and dual iterate ``(x, y)`` (after a solve)."""
+        core = getattr(self._solver, "_solver", None)
+        if core is not None and hasattr(core, "solution"):
+            return np.array(core.solution.x, float), np.array(core.solution.y, float)
+        if self._last_res is None:
+            raise SolverError("iterate: no solve yet")
+        return np.array(self._last_res.x, float), np.array(self._last_res.y, float)
+
+    def cold_start(self) -> tuple[np.ndarray, np.ndarray]:
+        """The zero iterate (what a failed solve leaves as the next warm start)."""
+        return np.zeros(self.n_var), np.zeros(self.n_con)
+
+    def warm_start(self, x: np.ndarray, y: np.ndarray) -> None:
+        """Start OSQP's next solve from ``(x, y)`` (an :meth:`iterate` of this QP): for
+        a caller that solves several nearby problems per step (the ``speed`` mode's probes
+        each start from the same point, not from the previous probe's solution)."""
+        self._solver.warm_start(x=x, y=y)
 
     def _osqp_update(self, q: np.ndarray | None, Px: np.ndarray | None, Ax: np.ndarray | None) -> None:
         """Push ``l, u`` (always), ``q``, ``Px``, ``Ax`` (when given) to OSQP.
@@ -692,6 +747,7 @@ class LinearMPC:
             info = core.info
             return int(info.status_val), core.solution.x, int(info.iter), ""
         res = self._solver.solve(raise_error=False)
+        self._last_res = res
         return int(res.info.status_val), res.x, int(res.info.iter), str(res.info.status)
 
     def _fallback(self, dx0: np.ndarray, x_ref: np.ndarray, lo0: np.ndarray, hi0: np.ndarray,

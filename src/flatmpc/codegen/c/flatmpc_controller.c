@@ -376,14 +376,14 @@ static void mm3(double A[3][3], double B[3][3], double C[3][3]) {
 
 /* the stabilising DARE solution by the doubling algorithm (flatmpc.linearize.dare_batch);
  * returns 0, or -1 without convergence */
-static int dare(double A[3][3], double B[3][2], double X[3][3]) {
+static int dare(double A[3][3], double B[3][2], double Q[3][3], double X[3][3]) {
     double Ak[3][3], Gk[3][3], Hk[3][3], W[3][3], WA[3][3], WG[3][3], At[3][3], T[3][3], T2[3][3];
     int i, j, it;
     memcpy(Ak, A, sizeof Ak);
     for (i = 0; i < 3; ++i)
         for (j = 0; j < 3; ++j) {
             Gk[i][j] = B[i][0] * B[j][0] / fmpc_R[0] + B[i][1] * B[j][1] / fmpc_R[1];
-            Hk[i][j] = i == j ? fmpc_Q[i] : 0.0;
+            Hk[i][j] = Q[i][j];
         }
     for (it = 0; it < 100; ++it) {
         double dH = 0.0, Hmax = 0.0;
@@ -426,6 +426,7 @@ static table_t tabs[FMPC_NTAB];
 static double tl_flags[NL][6];     /* nominal flags at the points */
 static double tl_branch[NL];
 static double tl_feat[NL][NF];
+static double tab_wind[2];         /* the wind the tables were built for */
 static int rebuilds;
 
 /* the Voronoi feature space (8.16): positions, the heading on the unit circle, inputs */
@@ -440,6 +441,8 @@ static void features(const double x[3], const double u[2], double f[NF]) {
 
 static void tables_build(const double w[2], int retimed) {
     int j, b;
+    tab_wind[0] = w[0];
+    tab_wind[1] = w[1];
     for (j = 0; j < NL; ++j) {
         double t = fmpc_lin_times[j], zd[2] = {tl_flags[j][2], tl_flags[j][3]};
         double zdd[2] = {tl_flags[j][4], tl_flags[j][5]}, x[3], u[2];
@@ -717,7 +720,7 @@ static void clock_shown(const double y[6], double x[3]) {
 /* ===================================================================== qp */
 static OSQPFloat q_l[FMPC_NCON], q_u[FMPC_NCON], q_q[FMPC_NVAR], q_Px[FMPC_NPX], q_Ax[FMPC_NAX];
 static OSQPFloat q_zx[FMPC_NVAR], q_zy[FMPC_NCON];
-static double m_A[N][3][3], m_B[N][3][2], m_P[3][3], m_c[N][3];
+static double m_A[N][3][3], m_B[N][3][2], m_P[3][3], m_Q[3][3], m_c[N][3];
 static double plan_u[N][2];
 static int have_plan, since, cell = -1, cell_key = -1, fail_next = 0;
 static long failures;
@@ -732,9 +735,30 @@ static void qp_reset(void) {
     osqp_warm_start(&fmpc_solver, q_zx, q_zy);
 }
 
-/* the stages' models of a cell and the terminal weight; returns whether they changed */
+/* the stage weight of cell j (flatmpc.mpc.Models.stage_weights): diag(Q), or with
+ * Q_frame = "path" the position block R' diag(Q[0], Q[1]) R in the frame of the cell's
+ * reference ground track, v_a (cos psi, sin psi) + w at the tables' wind */
+static void stage_weight(int j, double Qs[3][3]) {
+    const table_t *T = &tabs[0];
+    int i, c;
+    for (i = 0; i < 3; ++i)
+        for (c = 0; c < 3; ++c) Qs[i][c] = i == c ? fmpc_Q[i] : 0.0;
+    if (fmpc_path_frame) {
+        double va = T->u[j][0], psi = T->x[j][2];
+        double g0 = va * cos(psi) + tab_wind[0], g1 = va * sin(psi) + tab_wind[1];
+        double nrm = sqrt(g0 * g0 + g1 * g1), t0 = g0 / nrm, t1 = g1 / nrm;
+        double qa = fmpc_Q[0], qc = fmpc_Q[1];
+        Qs[0][0] = qa * (t0 * t0) + qc * (t1 * t1);
+        Qs[1][1] = qa * (t1 * t1) + qc * (t0 * t0);
+        Qs[0][1] = Qs[1][0] = (qa - qc) * t0 * t1;
+    }
+}
+
+/* the stages' models of a cell, their weight and the terminal weight; returns whether the
+ * models changed (*P_changed: whether a weight did) */
 static int select_models(const double x[3], const double up[2], int *P_changed) {
     int j = select_cell(x, up), k;
+    double Qs[3][3];
     *P_changed = 0;
     if (cell >= 0 && cell_key == rebuilds && cell == j) return 0;
     cell = j;
@@ -744,10 +768,15 @@ static int select_models(const double x[3], const double up[2], int *P_changed) 
         memcpy(m_A[k], T->A[j], sizeof m_A[k]);
         memcpy(m_B[k], T->B[j], sizeof m_B[k]);
     }
+    stage_weight(j, Qs);
+    if (fmpc_path_frame && memcmp(Qs, m_Q, sizeof m_Q) != 0) {
+        memcpy(m_Q, Qs, sizeof m_Q);
+        *P_changed = 1;
+    }
     if (fmpc_riccati) {
         table_t *T = &tabs[fmpc_last_tab];
         if (!T->P_ok[j]) {
-            if (dare(T->A[j], T->B[j], T->P[j]) != 0)
+            if (dare(T->A[j], T->B[j], Qs, T->P[j]) != 0)
                 memcpy(T->P[j], m_P, sizeof m_P);   /* keep the previous weight */
             T->P_ok[j] = 1;
         }
@@ -779,6 +808,7 @@ int fmpc_init(void) {
     clock_init();
     rebuilds = 0;
     for (i = 0; i < 9; ++i) m_P[i / 3][i % 3] = fmpc_P0[i];
+    for (i = 0; i < 9; ++i) m_Q[i / 3][i % 3] = i % 4 == 0 ? fmpc_Q[i / 3] : 0.0;
     /* the QP's data as set up (OSQP's workspace holds them scaled): the steps overwrite
      * the model, terminal and vector entries in place */
     memcpy(q_Px, fmpc_Px0, sizeof q_Px);
@@ -879,9 +909,15 @@ int fmpc_step(double t, const double y[6], double u[2]) {
         for (k = 0; k < N; ++k)
             for (a = 0; a < 6; ++a) q_Ax[fmpc_posB[k * 6 + a]] = -m_B[k][a / 2][a % 2];
     }
-    if (P_changed)
+    if (P_changed) {
         for (i = 0; i < 6; ++i)
             q_Px[fmpc_pterm_pos[i]] = (2.0 * fmpc_scale) * m_P[fmpc_pterm_iu[i]][fmpc_pterm_ju[i]];
+        if (fmpc_path_frame)
+            for (k = 0; k < N - 1; ++k)
+                for (i = 0; i < FMPC_NQS; ++i)
+                    q_Px[fmpc_qstage_pos[k * FMPC_NQS + i]] =
+                        (2.0 * fmpc_scale) * m_Q[fmpc_qstage_i[i]][fmpc_qstage_j[i]];
+    }
     for (i = 0; i < 3; ++i) dx0[i] = x[i] - xr[0][i];
     if (!(-PI < dx0[2] && dx0[2] <= PI)) dx0[2] = wrap_pi(dx0[2]);
     for (k = 0; k < N; ++k)
