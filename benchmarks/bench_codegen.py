@@ -22,7 +22,8 @@ All of it for each value of ``controller.osqp_check_termination`` given (OSQP's
 termination test every N iterations: 1 is the fastest on the calm case, 10 in turbulence).
 
 Then a do-mpc controller of the same problem (the nonlinear 3-DOF model (8.35) with the
-wind as a known parameter, 20 stages over the same 9 s, the same Q, R and rate weights,
+wind as a known parameter, 20 stages over the same 9 s, the same Q (with ``Q_frame =
+"path"`` in the frame of each stage's reference ground track), R and rate weights,
 input boxes, IPOPT through CasADi, its default warm start) flies the first 10 s of the
 same case at the same Te = 0.01 s; its ``make_step`` is timed.
 """
@@ -83,7 +84,7 @@ def dompc_steps(sc, traj, seconds: float = 10.0) -> dict[str, float]:
     psi = model.set_variable("_x", "psi")
     va = model.set_variable("_u", "va")
     phi = model.set_variable("_u", "phi")
-    ref = {k: model.set_variable("_tvp", k) for k in ("xr", "yr", "psir", "var", "phir")}
+    ref = {k: model.set_variable("_tvp", k) for k in ("xr", "yr", "psir", "var", "phir", "chir")}
     model.set_rhs("px", va * ca.cos(psi) + w[0])
     model.set_rhs("py", va * ca.sin(psi) + w[1])
     model.set_rhs("psi", g * ca.tan(phi) / va)
@@ -95,8 +96,13 @@ def dompc_steps(sc, traj, seconds: float = 10.0) -> dict[str, float]:
     mpc.settings.store_full_solution = False
     mpc.settings.nlpsol_opts = {"ipopt.print_level": 0, "print_time": 0, "ipopt.sb": "yes"}
     Q, R = c.Q, c.R
-    e = (Q[0] * (px - ref["xr"]) ** 2 + Q[1] * (py - ref["yr"]) ** 2
-         + Q[2] * (psi - ref["psir"]) ** 2)
+    ex, ey = px - ref["xr"], py - ref["yr"]
+    if c.Q_frame == "path":      # along and across the reference's ground track χ_ref
+        ea = ca.cos(ref["chir"]) * ex + ca.sin(ref["chir"]) * ey
+        ec = -ca.sin(ref["chir"]) * ex + ca.cos(ref["chir"]) * ey
+        e = Q[0] * ea ** 2 + Q[1] * ec ** 2 + Q[2] * (psi - ref["psir"]) ** 2
+    else:
+        e = Q[0] * ex ** 2 + Q[1] * ey ** 2 + Q[2] * (psi - ref["psir"]) ** 2
     mpc.set_objective(mterm=e, lterm=e + R[0] * (va - ref["var"]) ** 2 + R[1] * (phi - ref["phir"]) ** 2)
     mpc.set_rterm(va=c.rate_weight[0] / dt, phi=c.rate_weight[1] / dt)
     lim = sc.limits
@@ -121,6 +127,8 @@ def dompc_steps(sc, traj, seconds: float = 10.0) -> dict[str, float]:
         for k in range(n + 1):
             tvp["_tvp", k, "xr"], tvp["_tvp", k, "yr"], tvp["_tvp", k, "psir"] = xr[k]
             tvp["_tvp", k, "var"], tvp["_tvp", k, "phir"] = ur[k]
+            tvp["_tvp", k, "chir"] = np.arctan2(ur[k, 0] * np.sin(xr[k, 2]) + w[1],
+                                                ur[k, 0] * np.cos(xr[k, 2]) + w[0])
         return tvp
 
     mpc.set_tvp_fun(tvp_fun)

@@ -218,7 +218,9 @@ ABLATIONS = [("default", {}), ("literal (paper-literal)", LITERAL),
              ("n_lin = 50", {"n_lin": 50}), ("n_lin = 200", {"n_lin": 200}),
              ("n_lin = 1000", {"n_lin": 1000}),
              ("gust_decay_s = 0 (mean wind in the model)", {"gust_decay_s": 0.0}),
-             ("tracking_retime = inf", {"tracking_retime": float("inf")})]
+             ("tracking_retime = inf", {"tracking_retime": float("inf")}),
+             ("Q_frame = world, Q = (100, 100, 0.1) (the chapter's)",
+              {"Q_frame": "world", "Q": (100.0, 100.0, 0.1)})]
 
 
 def study(sc, traj) -> None:

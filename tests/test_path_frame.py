@@ -101,3 +101,18 @@ def test_light_turbulence_6dof_path_error_halves_with_the_path_frame(paper_scena
     assert m.completed and m_world.completed
     assert m.path_error_rms_m < 0.8
     assert m.path_error_rms_m < 0.7 * m_world.path_error_rms_m
+
+
+@pytest.mark.slow
+def test_speed_mode_probes_converge_under_8_mps(paper_scenario, paper_trajectory):
+    """With the path-frame weights the ``speed`` mode's α = 1 QP, warm-started from the
+    previous probe's solution (α = 1.05 or the parabola's vertex), stopped unconverged
+    through the first turn under 8 m/s from the south-west: 0.155 m rms and a 1.15 m
+    waypoint miss, where ``path`` flies 1.8 mm. Every probe now starts from the same
+    iterate and the next step from the chosen plan's: 1.8 mm."""
+    sc = paper_scenario.with_(simulation=dataclasses.replace(
+        paper_scenario.simulation, wind=parse_wind("8@225")))
+    _, m = run_case(sc, paper_trajectory, "speed")
+    assert m.completed
+    assert m.path_error_rms_m < 0.01
+    assert m.max_waypoint_miss_m < 0.02

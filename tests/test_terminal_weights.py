@@ -15,17 +15,18 @@ def test_weights_of_every_cell_match_each_cells_own_and_follow_the_wind(monkeypa
     sc = load_scenario("paper")
     tr = plan(sc.mission, sc.limits, sc.planner).trajectory
     c = PathMPC(tr, sc.limits, sc.controller)
-    m, Q, R = c.models, c.problem.Q, c.problem.R
+    m, R = c.models, c.problem.R
     dt = float(c.problem.h_nominal[-1])
     tab = m.tables[dt]
     for j in (0, 37, tab.n_lin - 1):
-        own = linearize.dare_batch(tab.A[j:j + 1], tab.B[j:j + 1], np.diag(Q), np.diag(R))[0]
+        Q = m.stage_weights()[j]                     # the cell's weight (Q_frame = "path")
+        own = linearize.dare_batch(tab.A[j:j + 1], tab.B[j:j + 1], Q, np.diag(R))[0]
         np.testing.assert_allclose(m.terminal_weight(dt, j), own, rtol=1e-9)
     before = m.terminal_weight(dt, 37).copy()
     assert m.update(np.array([0.0, -5.0]))           # a new wind: tables and weights rebuilt
     after = m.terminal_weight(dt, 37)
     assert not np.allclose(after, before, rtol=1e-6)
-    own = linearize.dare_batch(tab.A[37:38], tab.B[37:38], np.diag(Q), np.diag(R))[0]
+    own = linearize.dare_batch(tab.A[37:38], tab.B[37:38], m.stage_weights()[37], np.diag(R))[0]
     np.testing.assert_allclose(after, own, rtol=1e-9)
     # flying: no step solves a DARE except for a rebuild (cells change along the path)
     calls = []

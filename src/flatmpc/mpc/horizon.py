@@ -343,6 +343,9 @@ class Horizon:
     P : ndarray (n_x, n_x) or None
         Terminal weight (the DARE solution of the last stage's cell) when ``terminal =
         "riccati"``.
+    Q_stage : ndarray (n_x, n_x) or None
+        Stage weight of the selected cell (:meth:`Models.stage_weights`) when
+        ``Q_frame = "path"``.
     """
 
     def __init__(self, problem: Problem, models: Models, n: int) -> None:

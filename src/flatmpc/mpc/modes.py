@@ -28,8 +28,10 @@ Default tracking problem
     The chapter's literal problem (``paper-literal``: prediction step ``Te = 0.01 s``,
     ``N_p = 7``, no terminal cost, no wind) follows the paper reference within 0.13 m
     without wind, but under 5 m/s from the east it ends 370 m off the path (3-DOF
-    plant). The default keeps the chapter's ``Q`` and ``R`` and makes the problem well
-    posed: a **wind-aware reference** (``wind_reference``: heading, airspeed and bank
+    plant). The default keeps the chapter's ``R`` and makes the problem well posed: the
+    **position weighed along and across the path** (``Q_frame = "path"``, 10 along and
+    300 across the cell's ground track, for the chapter's 100 on the north and east
+    errors), a **wind-aware reference** (``wind_reference``: heading, airspeed and bank
     from ``ż − ŵ``, ``ŵ`` estimated from the measurements), a **wind-feasible timing**
     (``timing``: the path flown at ``σ = dτ/dt <= 1`` so that its airspeed stays below
     the limit and changes no faster than the rate limit), the **wind terms of (8.35)**
