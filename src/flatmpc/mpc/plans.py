@@ -188,17 +188,20 @@ class SpeedSearch(PlanStrategy):
         probes = (c, c - h, c + h)                     # c first: warm start from the last step
         xs, us = hz.models.references(tau, hz.offsets, np.array(probes), w_ref)
         cs = hz.residual(xs, us, w_mod) if hz.problem.settings.affine == "reference" else None
-        tried: list[tuple[float, float, PlanResult]] = []
-        starts = []                                    # OSQP's iterate after each probe
-        start: tuple[np.ndarray, np.ndarray] | None = None
-        for i, a in enumerate(probes):
-            if start is not None:                      # every probe starts where c started
-                hz.mpc.warm_start(*start)
-            J, r = self._evaluate(hz, x, u_prev, tau, a, w_ref, w_mod,
+        def probe(i: int) -> tuple[float, PlanResult]:
+            return self._evaluate(hz, x, u_prev, tau, probes[i], w_ref, w_mod,
                                   (xs[i], us[i], None if cs is None else cs[i]))
-            if i == 0:                                 # a failed solve's iterate is not kept
-                start = hz.mpc.iterate() if math.isfinite(J) else hz.mpc.cold_start()
-            tried.append((J, a, r))
+
+        J, r = probe(0)
+        # OSQP's iterate after c: the other probes start from it (not each from the
+        # previous probe's), and a failed solve's iterate is not kept
+        start = hz.mpc.iterate() if math.isfinite(J) else hz.mpc.cold_start()
+        tried: list[tuple[float, float, PlanResult]] = [(J, c, r)]
+        starts = [start]                               # the iterate after each probe
+        for i in (1, 2):
+            hz.mpc.warm_start(*start)
+            J, r = probe(i)
+            tried.append((J, probes[i], r))
             starts.append(hz.mpc.iterate())
         J0, Jm, Jp = tried[0][0], tried[1][0], tried[2][0]
         curv = Jm - 2.0 * J0 + Jp
@@ -209,8 +212,7 @@ class SpeedSearch(PlanStrategy):
             a_new = c - trust if Jm < Jp else c + trust
         a_new = min(max(a_new, a0 - trust, lo), a0 + trust, hi)
         if min(abs(a_new - a) for _, a, _ in tried) > p.alpha_tol:
-            if start is not None:
-                hz.mpc.warm_start(*start)
+            hz.mpc.warm_start(*start)
             J, r = self._evaluate(hz, x, u_prev, tau, a_new, w_ref, w_mod)
             tried.append((J, a_new, r))
             starts.append(hz.mpc.iterate())

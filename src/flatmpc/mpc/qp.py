@@ -79,6 +79,16 @@ _TWO_PI = 2.0 * np.pi
 SOLVED_STATUSES = (SolverStatus.OK, SolverStatus.INACCURATE, SolverStatus.MAX_ITER)
 
 
+def _csc_positions(M: sp.csc_matrix, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """Positions in ``M.data`` of the entries ``(rows, cols)`` (any shape, all in the
+    structure of ``M``, whose indices are sorted), so that their values can be updated
+    in place."""
+    r, c = np.asarray(rows, int), np.asarray(cols, int)
+    pos = [M.indptr[cj] + np.searchsorted(M.indices[M.indptr[cj]:M.indptr[cj + 1]], ri)
+           for ri, cj in zip(r.ravel().tolist(), c.ravel().tolist())]
+    return np.array(pos, int).reshape(r.shape)
+
+
 def _vecarg(name: str, v: Any, n: int, *, allow_inf: bool = False, default: float | None = None,
             lo: float | None = None) -> np.ndarray:
     if v is None:
@@ -350,17 +360,13 @@ class LinearMPC:
         vals[np.isnan(vals)] = 0.0
         Pcsc = sp.coo_matrix((vals, (rows, cols)), shape=(nvar, nvar)).tocsc()   # sums duplicates
         Pcsc.sort_indices()
-        tr_, tc_ = base + iu, base + ju
-        self._p_term_pos = np.array([Pcsc.indptr[c] + np.searchsorted(
-            Pcsc.indices[Pcsc.indptr[c]:Pcsc.indptr[c + 1]], r) for r, c in zip(tr_, tc_)], int)
+        self._p_term_pos = _csc_positions(Pcsc, base + iu, base + ju)
         self._p_term_iu, self._p_term_ju = iu, ju
         si = [(i, i) for i in range(nx)] + list(self.coupled_states)
         self._q_stage_i = np.array([a for a, _ in si], int)
         self._q_stage_j = np.array([b for _, b in si], int)
-        self._q_stage_pos = np.array([[Pcsc.indptr[c] + np.searchsorted(
-            Pcsc.indices[Pcsc.indptr[c]:Pcsc.indptr[c + 1]], r)
-            for r, c in zip(ox + k * nx + self._q_stage_i, ox + k * nx + self._q_stage_j)]
-            for k in range(N - 1)], int).reshape(max(N - 1, 0), len(si))
+        st = ox + idx[:, None] * nx                        # first variable of stages 1..N−1
+        self._q_stage_pos = _csc_positions(Pcsc, st + self._q_stage_i, st + self._q_stage_j)
         self._Px = np.array(Pcsc.data, float)
         self._Px[self._p_term_pos] = 2.0 * P0[iu, ju]
         self._Px *= self._scale
