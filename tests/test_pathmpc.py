@@ -182,7 +182,8 @@ def test_speed_linear_alpha_column_is_the_taylor_b2_of_the_cell(paper_scenario, 
 
 def test_speed_search_finds_the_minimum_of_the_cost(paper_scenario, paper_trajectory):
     sc = _scenario(paper_scenario, "8@225")
-    ctrl = SpeedMPC(paper_trajectory, sc.limits, sc.controller)
+    ctrl = SpeedMPC(paper_trajectory, sc.limits, sc.controller,
+                    path=PathSettings(alpha_search="probes"))
     res, _ = fly(ctrl, sc, paper_trajectory, t_end=12.0)
     a_star, j_star = float(res.alpha[-1]), ctrl.strategy.cost
     assert ctrl.strategy.evaluations in (3, 4)
@@ -192,6 +193,48 @@ def test_speed_search_finds_the_minimum_of_the_cost(paper_scenario, paper_trajec
     grid = np.linspace(lo, hi, 9)
     costs = np.array([ctrl.strategy.cost_at(a) for a in grid])
     assert j_star <= costs.min() * (1 + 1e-3) + 1e-3
+
+
+#: OSQP run to convergence, for the comparisons of the envelope gradient with differences
+#: of the optimal cost (these need the optimum, not OSQP's 1e-4 approximation of it).
+_TIGHT = {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iter": 50000, "polishing": True}
+
+
+@pytest.mark.parametrize("affine", ["reference", "cell"])
+def test_speed_gradient_is_the_derivative_of_the_optimal_cost(paper_scenario, paper_trajectory,
+                                                             affine):
+    """The gradient search's dJ*/dα (envelope theorem, one QP) against the difference of
+    J*(α ± δ) from two more solves. A forward difference of the rate terms, whose weights
+    are large, was off by a factor 2 here (and had the wrong sign after 20 s)."""
+    sc = _scenario(paper_scenario, "8@225", affine=affine)
+    ctrl = SpeedMPC(paper_trajectory, sc.limits, sc.controller, osqp_settings=_TIGHT,
+                    path=PathSettings(alpha_search="gradient"))
+    res, _ = fly(ctrl, sc, paper_trajectory, t_end=12.0)
+    st = ctrl.strategy
+    assert st.evaluations in (1, 2)
+    a, d = float(res.alpha[-1]), 1e-7
+    fd = (st.cost_at(a + d) - st.cost_at(a - d)) / (2 * d)
+    assert abs(st.gradient - fd) <= 0.05 * abs(fd) + 5.0
+    # and it is not the trivial zero: away from the optimum the slope is large
+    a2 = a + 0.02
+    assert abs(st.cost_at(a2 + d) - st.cost_at(a2 - d)) / (2 * d) > 1e5
+
+
+def test_speed_gradient_search_sits_at_the_minimum_of_the_cost(paper_scenario, paper_trajectory):
+    """One QP a step (two on the curvature probe's) and a Newton step on α: after 12 s
+    under 8 m/s the applied α's cost is the least of a grid around it."""
+    sc = _scenario(paper_scenario, "8@225")
+    ctrl = SpeedMPC(paper_trajectory, sc.limits, sc.controller,
+                    path=PathSettings(alpha_search="gradient"))
+    res, m = fly(ctrl, sc, paper_trajectory, t_end=12.0)
+    st = ctrl.strategy
+    assert st.evaluations in (1, 2)
+    a_star = float(res.alpha[-1])
+    j_star = st.cost_at(a_star)
+    grid = a_star + np.linspace(-0.02, 0.02, 9)
+    costs = np.array([st.cost_at(a) for a in grid])
+    assert j_star <= costs.min() * (1 + 1e-3) + 1e-3
+    assert m.path_error_max_m < 0.1
 
 
 @pytest.mark.parametrize("cls", [SpeedMPC, SpeedLinearMPC])

@@ -15,6 +15,20 @@
     (:meth:`~flatmpc.mpc.qp.LinearMPC.objective`: state, terminal, input and input-rate
     terms) plus ``N · alpha_weight · (α − 1)²`` — (8.33)'s ``Σ_s ‖α(k+s) − 1‖`` for one α
     per horizon.
+
+    With ``PathSettings(alpha_search="gradient")`` a step solves one QP, at the α chosen
+    by the previous step, and moves α for the next by a Newton step: the gradient
+    ``dJ*/dα`` comes from that QP's primal and dual solution by the envelope theorem
+    (:meth:`~flatmpc.mpc.qp.LinearMPC.cost_gradient`; no second solve), the curvature
+    from one more QP at ``α + alpha_step`` every ``alpha_curvature_s`` (bounded below by
+    the α term's ``2 N alpha_weight``), the step bounded by ``alpha_trust``: one QP on
+    all but 1 in 200 steps, a real-time iteration on α. It sits at the minimum of the
+    same cost each step, but the closed loop differs: ``J(α)`` is a narrow valley (its
+    curvature, ~1e10, is the input weight on a reference airspeed that moves with α)
+    whose floor drifts with the airspeed command, and the continuous α follows that
+    drift where the probes' α holds still until the vertex is ``alpha_tol`` away. On the
+    6-DOF campaign it flies light turbulence like the probes and calm air with moderate
+    turbulence worse (README, "Robust flight").
 :class:`SpeedInput` (``speed-linear``, (8.23)–(8.34))
     α becomes a QP input per stage, ``α_s``, through the variable-sampling model (its
     column is built by :class:`~flatmpc.mpc.horizon.Horizon`; see :mod:`flatmpc.mpc.modes`).
@@ -121,28 +135,58 @@ class SpeedSearch(PlanStrategy):
 
     uses_alpha = True
 
+    #: Step of the forward differences of the reference in α (gradient search).
+    EPS = 1e-4
+
     def __init__(self, problem: Problem, path: Any) -> None:
         super().__init__(problem, path)
         self.evaluations = 0
-        self.cost = math.nan
+        self._cost: float | None = math.nan
+        self._cost_of: tuple[Any, ...] = ()
+        self.gradient = math.nan
+        self.curvature = math.nan
         self._last: tuple[Any, ...] | None = None
+        self._every = max(1, round(path.alpha_curvature_s / problem.Te))
+        self.reset()
+
+    def reset(self) -> None:
+        super().reset()
+        self._a_next = 1.0                  # the α of the next QP (gradient search)
+        self._since_curv = 0
+        self.curvature = math.nan
+        self.gradient = math.nan
 
     def next_horizon(self) -> int:
         if not self.problem.settings.adaptive_horizon:
             return self.problem.N
-        return self._adapted(np.full(self.n_max, self.alpha))
+        a = self._a_next if self.path.alpha_search == "gradient" else self.alpha
+        return self._adapted(np.full(self.n_max, a))
 
-    def _cost(self, hz: Horizon, sol: MPCSolution, x_ref: np.ndarray, u_ref: np.ndarray,
+    def _cost_fn(self, hz: Horizon, sol: MPCSolution, x_ref: np.ndarray, u_ref: np.ndarray,
               u_prev: np.ndarray, alpha: float) -> float:
         w_a = float(self.problem.settings.alpha_weight)
         return hz.mpc.objective(sol, x_ref, u_ref[:hz.n], u_prev) + hz.n * w_a * (alpha - 1.0) ** 2
 
+    @property
+    def cost(self) -> float:
+        """Cost of (8.22) (plus the α term) of the applied plan (computed when asked in
+        the gradient search, which does not need it)."""
+        if self._cost is None:
+            hz, r, u_prev = self._cost_of
+            self._cost = self._cost_fn(hz, r.solution, r.x_ref, r.u_ref, u_prev, r.alpha)
+        return self._cost
+
+    @cost.setter
+    def cost(self, value: float) -> None:
+        self._cost = value
+
     def _evaluate(self, hz: Horizon, x: np.ndarray, u_prev: np.ndarray, tau: float, alpha: float,
                   w_ref: np.ndarray, w_mod: np.ndarray,
-                  given: tuple[np.ndarray, np.ndarray, np.ndarray | None] | None = None
-                  ) -> tuple[float, PlanResult]:
+                  given: tuple[np.ndarray, np.ndarray, np.ndarray | None] | None = None,
+                  cost: bool = True) -> tuple[float, PlanResult]:
         """QP at one α (the cells are selected at the first evaluation of a step);
-        ``given`` = that α's reference and residual (vectorised probes)."""
+        ``given`` = that α's reference and residual (vectorised probes); without ``cost``
+        a solved QP's cost is returned as 0."""
         if given is None:
             x_ref, u_ref = hz.reference(tau, alpha, w_ref)
             c = None
@@ -153,7 +197,9 @@ class SpeedSearch(PlanStrategy):
         res = PlanResult(sol, x_ref, u_ref, alpha)
         if sol.status not in SOLVED_STATUSES:
             return math.inf, res
-        return self._cost(hz, sol, x_ref, u_ref, u_prev, alpha), res
+        if not cost:
+            return 0.0, res
+        return self._cost_fn(hz, sol, x_ref, u_ref, u_prev, alpha), res
 
     def cost_at(self, alpha: float) -> float:
         """Cost of (8.22) (plus the α term) at ``alpha`` for the state, virtual time and
@@ -172,6 +218,59 @@ class SpeedSearch(PlanStrategy):
         finally:
             self.evaluations = n_eval
 
+    def _gradient(self, hz: Horizon, r: PlanResult, x: np.ndarray, u_prev: np.ndarray,
+                  xs: np.ndarray, us: np.ndarray, cs: np.ndarray | None, j: int,
+                  w_mod: np.ndarray) -> float:
+        """``dJ/dα`` of the solve just made, with the reference at its α + EPS at ``j``
+        of ``xs, us`` (:meth:`~flatmpc.mpc.qp.LinearMPC.cost_gradient`)."""
+        if cs is not None:
+            side = (xs[j], us[j], None, cs[j])
+        else:
+            side = (xs[j], us[j], hz.affine(xs[j], us[j], w_mod), None)
+        g = hz.mpc.cost_gradient(r.solution, x, u_prev, r.u_ref, side, self.EPS)
+        return g + 2.0 * hz.n * float(self.problem.settings.alpha_weight) * (r.alpha - 1.0)
+
+    def _plan_gradient(self, hz: Horizon, x: np.ndarray, u_prev: np.ndarray, tau: float,
+                       w_ref: np.ndarray, w_mod: np.ndarray) -> PlanResult:
+        """One QP at the step's α, then a Newton step on α for the next (module notes)."""
+        lo, hi = self.problem.alpha_bounds
+        p = self.path
+        a = min(max(self._a_next, lo), hi)
+        e = self.EPS
+        probe = self._since_curv <= 0 or not math.isfinite(self.curvature)
+        h = min(p.alpha_step, 0.5 * (hi - lo))
+        a2 = a + h if a + h <= hi else a - h
+        alphas = [a, a + e] + ([a2, a2 + e] if probe else [])
+        xs, us = hz.models.references(tau, hz.offsets, np.array(alphas), w_ref)
+        cs = hz.residual(xs, us, w_mod) if hz.problem.settings.affine == "reference" else None
+        J, r = self._evaluate(hz, x, u_prev, tau, a, w_ref, w_mod,
+                              (xs[0], us[0], None if cs is None else cs[0]), cost=False)
+        if not math.isfinite(J):          # a failed solve: keep α
+            self.cost = J
+            self._a_next = a
+            self.gradient = math.nan
+            return r
+        self._cost, self._cost_of = None, (hz, r, self._last[2])
+        g = self._gradient(hz, r, x, u_prev, xs, us, cs, 1, w_mod)
+        self.gradient = g
+        if probe:
+            start = hz.mpc.iterate()
+            J2, r2 = self._evaluate(hz, x, u_prev, tau, a2, w_ref, w_mod,
+                                    (xs[2], us[2], None if cs is None else cs[2]), cost=False)
+            if math.isfinite(J2):
+                g2 = self._gradient(hz, r2, x, u_prev, xs, us, cs, 3, w_mod)
+                self.curvature = (g2 - g) / (a2 - a)
+            hz.mpc.warm_start(*start)      # the next step starts from the applied plan,
+            hz.mpc.adopt_plan(r.solution)  # and a failed one shifts it
+            self._since_curv = self._every
+        self._since_curv -= 1
+        # Newton step; the α term's own curvature bounds the model's below
+        floor = max(2.0 * hz.n * float(self.problem.settings.alpha_weight), 1e-9)
+        H = self.curvature if math.isfinite(self.curvature) and self.curvature > floor else floor
+        step = min(max(-g / H, -p.alpha_trust), p.alpha_trust)
+        self._a_next = min(max(a + step, lo), hi)
+        return r
+
     def plan(self, hz: Horizon, x: np.ndarray, u_prev: np.ndarray, tau: float,
              w_ref: np.ndarray, w_mod: np.ndarray) -> PlanResult:
         lo, hi = self.problem.alpha_bounds
@@ -182,6 +281,8 @@ class SpeedSearch(PlanStrategy):
             J, best = self._evaluate(hz, x, u_prev, tau, a0, w_ref, w_mod)
             self.cost = J
             return best
+        if self.path.alpha_search == "gradient":
+            return self._plan_gradient(hz, x, u_prev, tau, w_ref, w_mod)
         p = self.path
         h = min(p.alpha_step, 0.5 * (hi - lo))
         c = min(max(a0, lo + h), hi - h)               # probes inside the bounds
@@ -218,7 +319,8 @@ class SpeedSearch(PlanStrategy):
             starts.append(hz.mpc.iterate())
         i_best = min(range(len(tried)), key=lambda i: tried[i][0])
         if math.isfinite(tried[i_best][0]):
-            hz.mpc.warm_start(*starts[i_best])         # the next step starts from the plan
+            hz.mpc.warm_start(*starts[i_best])         # the next step starts from the plan,
+            hz.mpc.adopt_plan(tried[i_best][2].solution)   # and a failed one shifts it
         J, _, best = tried[i_best]
         self.cost = J
         return best

@@ -590,7 +590,35 @@ class LinearMPC:
                 self._Px[self._q_stage_pos] = (2.0 * self._scale) * \
                     self._Q_stage[self._q_stage_i, self._q_stage_j]
             upd["Px"] = self._Px
-        # --- vectors (written in place into l, u, q) -----------------------------------------
+        dx0, lo0, hi0 = self._fill_vectors(x0, u_prev, x_ref, u_ref, d, c)
+        if self._has_rate_cost:
+            upd["q"] = self._q
+        self._osqp_update(upd.get("q"), upd.get("Px"), upd.get("Ax"))
+        st, sol, iters, stxt = self._osqp_solve()
+        if st in _OK and sol is not None and np.isfinite(sol[: self._n_xu]).all():
+            xs = np.empty((N + 1, nx))
+            xs[0] = x_ref[0] + dx0
+            np.add(x_ref[1:], sol[: N * nx].reshape(N, nx), out=xs[1:])
+            us = u_ref + sol[N * nx: self._n_xu].reshape(N, nu)
+            np.minimum(np.maximum(us[0], lo0, out=us[0]), hi0, out=us[0])
+            status = (SolverStatus.OK if st == _SOLVED else
+                      SolverStatus.MAX_ITER if st == _MAX_ITER else SolverStatus.INACCURATE)
+            self._plan = us
+            self._since = 0
+            out = MPCSolution(us, xs, status, time.perf_counter() - t_start, iters, stxt)
+        else:
+            out = self._fallback(dx0, x_ref, lo0, hi0, u_ref, t_start, iters, stxt)
+        self.status_counts[out.status] = self.status_counts.get(out.status, 0) + 1
+        return out
+
+    def _fill_vectors(self, x0: np.ndarray, u_prev: np.ndarray, x_ref: np.ndarray,
+                      u_ref: np.ndarray, d: np.ndarray | None, c: np.ndarray | None,
+                      keep_residual: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Write the QP's vectors ``l, u`` and the rate terms of ``q`` (in place) for a
+        reference, with the stage models of the last :meth:`solve`; returns ``(dx0, lo0,
+        hi0)``, the wrapped initial error and the command's bounds. ``keep_residual``
+        stores the residual for the fallback (not for :meth:`cost_gradient`'s probes)."""
+        N, nx = self.N, self.n_x
         dx0 = x0 - x_ref[0]
         for i in self.angle_states:
             e = dx0[i]
@@ -606,7 +634,8 @@ class LinearMPC:
             cd -= x_ref[1:]
         else:
             cd[...] = c
-        self._cres[...] = cd
+        if keep_residual:
+            self._cres[...] = cd
         cd[0] += self._A[0] @ dx0
         self._u_dyn[...] = cd
         lb, ub = self._lb, self._ub
@@ -645,24 +674,7 @@ class LinearMPC:
                     first -= dur[0] / self.steps_per_stage[0]
                 np.multiply(self._s1, first, out=qu[0])
                 qu[1:] = 0.0
-            upd["q"] = self._q
-        self._osqp_update(upd.get("q"), upd.get("Px"), upd.get("Ax"))
-        st, sol, iters, stxt = self._osqp_solve()
-        if st in _OK and sol is not None and np.isfinite(sol[: self._n_xu]).all():
-            xs = np.empty((N + 1, nx))
-            xs[0] = x_ref[0] + dx0
-            np.add(x_ref[1:], sol[: N * nx].reshape(N, nx), out=xs[1:])
-            us = u_ref + sol[N * nx: self._n_xu].reshape(N, nu)
-            np.minimum(np.maximum(us[0], lo0, out=us[0]), hi0, out=us[0])
-            status = (SolverStatus.OK if st == _SOLVED else
-                      SolverStatus.MAX_ITER if st == _MAX_ITER else SolverStatus.INACCURATE)
-            self._plan = us
-            self._since = 0
-            out = MPCSolution(us, xs, status, time.perf_counter() - t_start, iters, stxt)
-        else:
-            out = self._fallback(dx0, x_ref, lo0, hi0, u_ref, t_start, iters, stxt)
-        self.status_counts[out.status] = self.status_counts.get(out.status, 0) + 1
-        return out
+        return dx0, lo0, hi0
 
     def objective(self, sol: MPCSolution, x_ref: np.ndarray, u_ref: np.ndarray,
                   u_prev: np.ndarray) -> float:
@@ -693,16 +705,77 @@ class LinearMPC:
         J += float(eN @ self._P_term @ eN)
         du = sol.u - u_ref[:N]
         J += float(np.einsum("ki,ki,i->", du, du, self.R))
+        return J + self._rate_cost(sol.u, u_ref, u_prev)
+
+    def _rate_cost(self, u: np.ndarray, u_ref: np.ndarray, u_prev: np.ndarray) -> float:
+        """The input-rate terms of :meth:`objective` for the inputs ``u (N, n_u)``."""
+        N = self.N
         up = np.minimum(np.maximum(u_prev, self.u_min), self.u_max)
-        first = sol.u[0] - up
+        first = u[0] - up
+        J = 0.0
         if N > 1:
-            moves = sol.u[1:] - sol.u[:-1]
+            moves = u[1:] - u[:-1]
             if self.rate_penalty == "deviation":
                 dur = u_ref[1:N] - u_ref[:N - 1]
                 moves -= dur
                 first -= dur[0] / self.steps_per_stage[0]
-            J += float(np.sum(moves * moves * self.du_weight))
+            J = float(np.sum(moves * moves * self.du_weight))
         return J + float(first @ (first * self.du_weight_first))
+
+    def cost_gradient(self, sol: MPCSolution, x0: np.ndarray, u_prev: np.ndarray,
+                      u_ref: np.ndarray,
+                      side: tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None],
+                      eps: float) -> float:
+        """``dJ*/dθ`` of the solve just made, for a reference that depends on a scalar θ
+        (the ``speed`` mode's α), by the envelope theorem: no second QP.
+
+        At a solution ``(z*, y*)`` of the QP, ``dJ*/dθ = ∂J/∂θ − y*ᵀ ∂b/∂θ`` with the
+        deviations ``z*`` held: ``J`` is :meth:`objective` (of its terms only the
+        input-rate ones move) and ``b`` the bounds, the upper one of a row whose dual is
+        positive and the lower one else (OSQP's signs; the duals are in OSQP's units,
+        ``scale · J``). The data's θ-derivative is the forward difference from the solve's
+        data (still in place: call this right after :meth:`solve`) to those of the
+        reference ``side = (x_ref, u_ref, d, c)`` at θ + eps, as :meth:`solve` takes them,
+        with the same stage models; the rate terms, quadratic in the data, are differenced
+        centrally along it. Exact for a QP whose active set does not change within eps,
+        up to the data's own O(eps) curvature.
+
+        Parameters
+        ----------
+        sol : MPCSolution
+            The plan of the solve just made (status OK, MAX_ITER or INACCURATE).
+        x0, u_prev : ndarray
+            Its measured state and previous input.
+        u_ref : ndarray (N, n_u)
+            Its input reference.
+        side : tuple (x_ref, u_ref, d, c)
+            The reference at θ + eps.
+        eps : float
+            Step of the difference, > 0.
+        """
+        N = self.N
+        y = self._dual()
+        upper = y > 0.0
+        b0 = np.where(upper, self._u, self._l)
+        xr, ur, d_s, c_s = side
+        ur = ur[:N]
+        self._fill_vectors(x0, u_prev, xr, ur, d_s, c_s, keep_residual=False)
+        b1 = np.where(upper, self._u, self._l)
+        # the rate terms are quadratic in u_ref (with large weights): difference them
+        # centrally along the data's direction, exact for the linearised data
+        dus = sol.u - u_ref[:N]
+        back = 2.0 * u_ref[:N] - ur
+        Jr = self._rate_cost(ur + dus, ur, u_prev) - self._rate_cost(back + dus, back, u_prev)
+        return (0.5 * Jr - float(y @ (b1 - b0)) / self._scale) / eps
+
+    def _dual(self) -> np.ndarray:
+        """OSQP's last dual iterate (a view; not to be written)."""
+        core = getattr(self._solver, "_solver", None)
+        if core is not None and hasattr(core, "solution"):
+            return np.asarray(core.solution.y)
+        if self._last_res is None:
+            raise SolverError("cost_gradient: no solve yet")
+        return np.asarray(self._last_res.y)
 
     def iterate(self) -> tuple[np.ndarray, np.ndarray]:
         """Copies of OSQP's last primal and dual iterate ``(x, y)`` (after a solve)."""
@@ -712,6 +785,13 @@ class LinearMPC:
         if self._last_res is None:
             raise SolverError("iterate: no solve yet")
         return np.array(self._last_res.x, float), np.array(self._last_res.y, float)
+
+    def adopt_plan(self, sol: MPCSolution) -> None:
+        """Make ``sol`` (a solved plan of this QP) the plan a later failed solve shifts
+        (the fallback): for a caller that solved other problems after the one it applies."""
+        if sol.status in SOLVED_STATUSES:
+            self._plan = sol.u
+            self._since = 0
 
     def cold_start(self) -> tuple[np.ndarray, np.ndarray]:
         """The zero iterate (what a failed solve leaves as the next warm start)."""

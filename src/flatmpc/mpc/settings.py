@@ -41,6 +41,14 @@ class PathSettings:
         ``speed``: resolution of the search — the parabola's vertex is solved only when it
         is farther than this from every probe (otherwise the nearest probe is taken),
         in ``[0, alpha_step)``.
+    alpha_search : {"probes", "gradient"}
+        ``speed``: how α is chosen each step. ``"probes"`` (default): the scalar search on
+        the exact cost, 3–4 QPs a step. ``"gradient"``: one QP at the step's α and a
+        Newton step on α for the next from the envelope-theorem gradient of its optimal
+        cost (the curvature re-measured every ``alpha_curvature_s`` by one more QP) — a
+        real-time step (see :mod:`flatmpc.mpc.plans` and the README for the trade).
+    alpha_curvature_s : float
+        ``speed``, ``"gradient"``: period of the curvature probe [s], > 0.
     b2_form : {"taylor", "chapter"}
         ``speed-linear``: the α column, ``∂f_d/∂α`` (Taylor, default) or the chapter's
         printed (8.32).
@@ -57,6 +65,8 @@ class PathSettings:
     alpha_step: float = 0.05
     alpha_trust: float = 0.1
     alpha_tol: float = 0.01
+    alpha_search: str = "probes"
+    alpha_curvature_s: float = 2.0
     b2_form: str = "taylor"
     horizon_rule: str = "cumulative"
 
@@ -82,6 +92,10 @@ class PathSettings:
                 and 0.0 <= self.alpha_tol < self.alpha_step):
             raise ScenarioError(f"path.alpha_tol: expected a number in [0, alpha_step = "
                                 f"{self.alpha_step}), got {self.alpha_tol!r}")
+        if self.alpha_search not in ("probes", "gradient"):
+            raise ScenarioError(f"path.alpha_search: expected 'probes' or 'gradient', "
+                                f"got {self.alpha_search!r}")
+        _num("alpha_curvature_s", self.alpha_curvature_s)
         if self.b2_form not in ("taylor", "chapter"):
             raise ScenarioError(f"path.b2_form: expected 'taylor' or 'chapter', got {self.b2_form!r}")
         if self.horizon_rule not in ("cumulative", "mean"):
