@@ -123,3 +123,14 @@ def test_wind_conventions():
     for bad in ("5", "a,b", "5@x", "1,2,3", "nan,0"):
         with pytest.raises(ScenarioError, match="--wind|wind"):
             parse_wind(bad)
+
+
+def test_a_directory_named_like_a_builtin_does_not_hide_it(tmp_path, monkeypatch):
+    """``flatmpc simulate paper`` run where an output directory ``paper/`` exists: the
+    built-in, not "cannot read the scenario file (Is a directory)"."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "paper").mkdir()
+    (tmp_path / "results").mkdir()
+    assert load_scenario("paper").name == "paper"
+    with pytest.raises(ScenarioError, match="'results': is a directory"):
+        load_scenario("results")

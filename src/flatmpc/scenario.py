@@ -750,7 +750,11 @@ def load_scenario(spec: str | Path) -> Scenario:
     path = Path(spec_s)
     if path.suffix.lower() in MISSION_SUFFIXES:
         return _from_mission_file(path, spec_s)
-    if not spec_s.endswith(".toml") and not path.exists():
+    if not spec_s.endswith(".toml") and not path.is_file():
+        # a built-in name is the built-in even where a directory of that name (e.g. an
+        # output directory "paper/") sits in the working directory
+        if path.is_dir() and spec_s not in builtin_names():
+            raise ScenarioError(f"scenario {spec_s!r}: is a directory, not a scenario file")
         if spec_s in builtin_names():
             text = (resources.files("flatmpc") / "scenarios" / f"{spec_s}.toml").read_text()
             src = f"built-in scenario '{spec_s}'"
