@@ -10,7 +10,10 @@ table. The ring of starts is 50, 150 and 300 m outside the paper loop from its p
     python benchmarks/bench_robust.py [--jobs 2] [--modes path,tracking,l1]
         [--directions 0,90,180,270] [--seeds 0] [--headings 0,90,180,270]
         [--only all|6dof|3dof] [--speeds 0,4,8] [--gusts light,moderate]
-        [--offsets 50,150,300] [--out FILE.json]
+        [--offsets 50,150,300] [--bank-rate 0.04] [--out FILE.json]
+
+Besides the modes of ``flatmpc simulate``, ``--modes`` takes ``speed-gradient``: the
+``speed`` mode with its one-QP α step (``PathSettings(alpha_search="gradient")``).
 
 The full grid of issue 13 (8 directions, 3 seeds) is ``--directions 0,45,90,135,180,225,270,315
 --seeds 0,1,2 --headings 0,45,90,135,180,225,270,315``.
@@ -28,6 +31,13 @@ from concurrent.futures import ProcessPoolExecutor
 import numpy as np
 
 
+def _gradient_speed(sc, traj):
+    """The ``speed`` mode with its one-QP α step (``--modes speed-gradient``)."""
+    from flatmpc.mpc import PathSettings, SpeedMPC
+
+    return SpeedMPC(traj, sc.limits, sc.controller, path=PathSettings(alpha_search="gradient"))
+
+
 def _fly(case: dict) -> dict:
     from threadpoolctl import threadpool_limits
 
@@ -42,17 +52,23 @@ def _fly(case: dict) -> dict:
                                   seed=case["seed"],
                                   wind=Wind.from_meteo(case["wind"], math.radians(case["from"])))
         sc = sc.with_(simulation=sim)
+        if case.get("bank_rate") is not None:      # the planner, the MPC and L1 alike
+            sc = sc.with_(limits=dataclasses.replace(sc.limits, bank_rate=case["bank_rate"]))
         traj = plan(sc.mission, sc.limits, sc.planner).trajectory
         start = heading = None
         if case.get("offset") is not None:
             start = ring_start(traj, case["offset"])
             heading = math.radians(case["heading"])
+        mode, factory = case["mode"], _gradient_speed if case["mode"] == "speed-gradient" else None
+        if factory is not None:
+            mode = "speed"
         t0 = time.perf_counter()
-        res, m = run_case(sc, traj, case["mode"], start, heading)
+        res, m = run_case(sc, traj, mode, start, heading, controller_factory=factory)
         wall = time.perf_counter() - t0
-        extra = {}
+        extra = {"bank_rate_saturation": rate_saturation(res.u[:, 1], res.Te,
+                                                         sc.limits.bank_rate)}
         if start is not None:
-            extra = after_capture(traj, res, m)
+            extra.update(after_capture(traj, res, m))
     return {**case, **m.to_dict(), **extra, "wall": wall}
 
 
@@ -76,6 +92,14 @@ def ring_start(traj, offset: float) -> np.ndarray:
     if abs(cp.distance - offset) > 1.0:
         raise RuntimeError(f"ring start {offset} m: nearest path point {cp.distance:.0f} m away")
     return np.array([*p, traj.altitude])
+
+
+def rate_saturation(bank: np.ndarray, Te: float, bank_rate: float) -> float:
+    """Fraction of the control steps whose bank command moves at (≥ 98 % of) the bank-rate
+    limit: near 1, the vehicle's roll authority, not the controller, bounds what it holds."""
+    if bank.size < 2:
+        return 0.0
+    return float(np.mean(np.abs(np.diff(bank)) >= 0.98 * bank_rate * Te))
 
 
 def after_capture(traj, res, m) -> dict:
@@ -102,7 +126,8 @@ def after_capture(traj, res, m) -> dict:
 def _table(rows: list[dict]) -> str:
     out = ["| class | mode | flights | completed | path rms median [m] | path rms p95 [m] "
            "| worst waypoint miss [m] | worst miss after capture [m] | capture median [s] "
-           "| step p99 max [ms] |", "|---|---|---|---|---|---|---|---|---|---|"]
+           "| bank at rate limit, median [%] | step p99 max [ms] |",
+           "|---|---|---|---|---|---|---|---|---|---|---|"]
     classes: dict[str, list[dict]] = {}
     for r in rows:
         classes.setdefault(r["class"], []).append(r)
@@ -117,6 +142,7 @@ def _table(rows: list[dict]) -> str:
             out.append(f"| {cl} | {mode} | {len(g)} | {sum(r['completed'] for r in g)}/{len(g)} "
                        f"| {np.median(e):.3g} | {np.percentile(e, 95):.3g} "
                        f"| {max(r['max_waypoint_miss_m'] for r in g):.3g} | {after} "
+                       f"| {100 * np.median([r['bank_rate_saturation'] for r in g]):.0f} "
                        f"| {max(r['solve_ms_p99'] for r in g):.2f} |")
     return "\n".join(out)
 
@@ -133,6 +159,9 @@ def main() -> None:
                     help="fly only the 6-DOF turbulence grid or only the 3-DOF ring of starts")
     ap.add_argument("--speeds", default="0,4,8", help="6-DOF wind speeds [m/s]")
     ap.add_argument("--gusts", default="light,moderate", help="6-DOF turbulence classes")
+    ap.add_argument("--bank-rate", type=float, default=None,
+                    help="bank-rate limit [rad/s] for the planner, the MPC and L1 (default: the "
+                         "scenario's, the chapter's 0.04)")
     ap.add_argument("--offsets", default="50,150,300", help="3-DOF distances of the starts [m]")
     a = ap.parse_args()
     modes = a.modes.split(",")
@@ -146,13 +175,14 @@ def main() -> None:
                     for mode in modes:
                         cases.append({"class": f"6dof, {speed:g} m/s, {gusts}", "plant": "6dof",
                                       "gusts": gusts, "seed": seed, "wind": speed, "from": d,
-                                      "mode": mode})
+                                      "mode": mode, "bank_rate": a.bank_rate})
     for off in ((float(v) for v in a.offsets.split(",")) if a.only != "6dof" else ()):
         for hd in (float(v) for v in a.headings.split(",")):
             for mode in modes:
                 cases.append({"class": f"3dof, start {off:g} m off", "plant": "3dof",
                               "gusts": "none", "seed": 0, "wind": 0.0, "from": 0.0,
-                              "mode": mode, "offset": off, "heading": hd})
+                              "mode": mode, "offset": off, "heading": hd,
+                              "bank_rate": a.bank_rate})
     t0 = time.perf_counter()
     with ProcessPoolExecutor(a.jobs) as ex:
         rows = list(ex.map(_fly, cases))
