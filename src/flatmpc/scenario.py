@@ -268,7 +268,8 @@ class ControllerSettings:
         where a step's QP takes tens of iterations, a test every iteration doubles the
         step (C: 62 → 132 µs median, 0.37 → 0.78 ms p99; Python p99 0.55 → 0.9 ms), while
         on the 3-DOF paper case, where it converges in 2–9 iterations, 1 is the fastest
-        (C: 14.7 µs against 36 µs median); ``benchmarks/bench_codegen.py`` measures both.
+        (C: 14.4 µs against 37.0 µs median, 2026-12-15); ``benchmarks/bench_codegen.py``
+        measures both.
     """
 
     Te: float = 0.01
