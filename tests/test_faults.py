@@ -135,6 +135,38 @@ def test_solver_failures_fall_back_and_are_counted(case, tmp_path, every):
     assert m.completed and m.path_error_max_m < FLAKY_PATH_TOL_M, m
 
 
+@pytest.mark.parametrize("search", ["probes", "gradient"])
+def test_speed_searches_survive_failed_solves(case, tmp_path, monkeypatch, search):
+    """Every 7th QP of the ``speed`` mode fails (the applied one, a probe or the gradient
+    search's curvature probe): the probes fly the best probe that solved (no fallback),
+    the gradient search's failed steps fall back and are counted; α stays in its bounds
+    and the flight completes."""
+    from flatmpc.mpc import LinearMPC, PathSettings, SpeedMPC
+
+    sc, traj = case
+    ctrl = SpeedMPC(traj, sc.limits, sc.controller, path=PathSettings(alpha_search=search))
+    real = LinearMPC._osqp_solve
+    calls = {"n": 0, "failed": 0}
+
+    def flaky(self):
+        calls["n"] += 1
+        if calls["n"] % 7 == 0:
+            calls["failed"] += 1
+            return -2, None, 0, "injected failure"
+        return real(self)
+
+    monkeypatch.setattr(LinearMPC, "_osqp_solve", flaky)
+    res = _fly(traj, ctrl, _plant(sc), sc, tmp_path, f"speed-{search}")
+    FUZZ_COUNTS[FAULTS] += calls["failed"]
+    m = compute_metrics(res, traj, sc.limits)
+    lo, hi = sc.controller.alpha_bounds
+    assert calls["failed"] > 0 and m.solver_failures <= calls["failed"]
+    assert (m.solver_failures > 0) == (search == "gradient")
+    assert np.all((res.alpha >= lo) & (res.alpha <= hi)) and np.all(np.isfinite(res.u))
+    assert m.input_violation_max == 0.0 and m.rate_violation_max == 0.0
+    assert m.completed and m.path_error_max_m < FLAKY_PATH_TOL_M, m
+
+
 # ----------------------------------------------------------------- sensor faults
 def test_sensor_faults_wrapper():
     true = UAV3DOFPlant()

@@ -98,6 +98,26 @@ def test_moderate_turbulence_8_mps_path_mode_beats_l1(paper_scenario, paper_traj
     assert m.input_violation_max == 0.0 and m.rate_violation_max == 0.0
 
 
+@pytest.mark.slow
+def test_moderate_turbulence_is_bounded_by_the_bank_rate(paper_scenario):
+    """Calm air, moderate turbulence, seed 0. Under the chapter's 0.04 rad/s the bank of
+    ``path`` moves at its rate limit in two thirds of the steps (3.86 m rms; L1 4.33 m at
+    the limit in 95 %); under 0.1 rad/s, everything else the same, ``path`` flies 0.93 m
+    and L1 3.20 m: the MPC meets half of L1's error once it has the roll authority."""
+    from flatmpc.planner import plan
+
+    sc = _with_sim(paper_scenario, plant="6dof", gusts="moderate", seed=0)
+    sc = sc.with_(limits=dataclasses.replace(sc.limits, bank_rate=0.1))
+    traj = plan(sc.mission, sc.limits, sc.planner).trajectory
+    res, m = run_case(sc, traj, "path")
+    _, m_l1 = run_case(sc, traj, "l1")
+    assert m.completed and m_l1.completed
+    assert m.path_error_rms_m < 1.5 and m.path_error_rms_m < 0.5 * m_l1.path_error_rms_m
+    at_limit = np.abs(np.diff(res.u[:, 1])) >= 0.98 * sc.limits.bank_rate * res.Te
+    assert at_limit.mean() < 0.25
+    assert m.input_violation_max == 0.0 and m.rate_violation_max == 0.0
+
+
 def test_6dof_turn_gain_is_identified_and_shrinks_the_calm_floor(paper_scenario, paper_trajectory):
     """The Aerosonde under its autopilot turns at 0.94 of the coordinated-turn rate; the
     runner identifies it (1 for the 3-DOF plant) and the bank map removes the standing

@@ -131,6 +131,9 @@ class SpeedSearch(PlanStrategy):
         QP solves of the last step.
     cost : float
         Cost of (8.22) (plus the α term) of the applied plan.
+    gradient, curvature : float
+        Gradient search: ``dJ/dα`` at the last step's α and the last measured curvature
+        (NaN before the first step, and for the probes).
     """
 
     uses_alpha = True
