@@ -220,20 +220,22 @@ def test_speed_gradient_is_the_derivative_of_the_optimal_cost(paper_scenario, pa
     assert abs(st.cost_at(a2 + d) - st.cost_at(a2 - d)) / (2 * d) > 1e5
 
 
-def test_speed_gradient_search_sits_at_the_minimum_of_the_cost(paper_scenario, paper_trajectory):
-    """One QP a step (two on the curvature probe's) and a Newton step on α: after 12 s
-    under 8 m/s the applied α's cost is the least of a grid around it."""
+@pytest.mark.parametrize("tol", [0.0, 0.01])
+def test_speed_gradient_search_sits_at_the_minimum_of_the_cost(paper_scenario, paper_trajectory,
+                                                               tol):
+    """One QP a step (two on the curvature probe's) and a Newton step on α, taken when it
+    is longer than ``alpha_deadband``: after 12 s under 8 m/s the least cost of a fine
+    grid around the applied α is within the dead band (and the grid's step) of it."""
     sc = _scenario(paper_scenario, "8@225")
     ctrl = SpeedMPC(paper_trajectory, sc.limits, sc.controller,
-                    path=PathSettings(alpha_search="gradient"))
+                    path=PathSettings(alpha_search="gradient", alpha_deadband=tol))
     res, m = fly(ctrl, sc, paper_trajectory, t_end=12.0)
     st = ctrl.strategy
     assert st.evaluations in (1, 2)
     a_star = float(res.alpha[-1])
-    j_star = st.cost_at(a_star)
-    grid = a_star + np.linspace(-0.02, 0.02, 9)
+    grid = a_star + np.linspace(-0.03, 0.03, 25)
     costs = np.array([st.cost_at(a) for a in grid])
-    assert j_star <= costs.min() * (1 + 1e-3) + 1e-3
+    assert abs(grid[np.argmin(costs)] - a_star) <= tol + 0.0025
     assert m.path_error_max_m < 0.1
 
 

@@ -21,14 +21,14 @@
     ``dJ*/dα`` comes from that QP's primal and dual solution by the envelope theorem
     (:meth:`~flatmpc.mpc.qp.LinearMPC.cost_gradient`; no second solve), the curvature
     from one more QP at ``α + alpha_step`` every ``alpha_curvature_s`` (bounded below by
-    the α term's ``2 N alpha_weight``), the step bounded by ``alpha_trust``: one QP on
-    all but 1 in 200 steps, a real-time iteration on α. It sits at the minimum of the
-    same cost each step, but the closed loop differs: ``J(α)`` is a narrow valley (its
-    curvature, ~1e10, is the input weight on a reference airspeed that moves with α)
-    whose floor drifts with the airspeed command, and the continuous α follows that
-    drift where the probes' α holds still until the vertex is ``alpha_tol`` away. On the
-    6-DOF campaign it flies light turbulence like the probes and calm air with moderate
-    turbulence worse (README, "Robust flight").
+    the α term's ``2 N alpha_weight``), the step bounded by ``alpha_trust`` (and taken
+    only when it is longer than ``alpha_deadband``): one QP on all but 1 in 200 steps, a
+    real-time iteration on α. ``J(α)`` is a narrow valley (its curvature, ~1e10, is the
+    input weight on a reference airspeed that moves with α) whose floor drifts with the
+    airspeed command. An α that follows every drift flew calm air with moderate
+    turbulence twice as badly as the probes, whose α holds still until the vertex is
+    ``alpha_tol`` away; a dead band of the same 0.01 flies closer to them, but its jumps
+    of α cost OSQP iterations (README, "Robust flight").
 :class:`SpeedInput` (``speed-linear``, (8.23)–(8.34))
     α becomes a QP input per stage, ``α_s``, through the variable-sampling model (its
     column is built by :class:`~flatmpc.mpc.horizon.Horizon`; see :mod:`flatmpc.mpc.modes`).
@@ -270,8 +270,12 @@ class SpeedSearch(PlanStrategy):
         # Newton step; the α term's own curvature bounds the model's below
         floor = max(2.0 * hz.n * float(self.problem.settings.alpha_weight), 1e-9)
         H = self.curvature if math.isfinite(self.curvature) and self.curvature > floor else floor
-        step = min(max(-g / H, -p.alpha_trust), p.alpha_trust)
-        self._a_next = min(max(a + step, lo), hi)
+        step = -g / H
+        if abs(step) > p.alpha_deadband:
+            step = min(max(step, -p.alpha_trust), p.alpha_trust)
+            self._a_next = min(max(a + step, lo), hi)
+        else:
+            self._a_next = a
         return r
 
     def plan(self, hz: Horizon, x: np.ndarray, u_prev: np.ndarray, tau: float,

@@ -49,6 +49,10 @@ class PathSettings:
         real-time step (see :mod:`flatmpc.mpc.plans` and the README for the trade).
     alpha_curvature_s : float
         ``speed``, ``"gradient"``: period of the curvature probe [s], > 0.
+    alpha_deadband : float
+        ``speed``, ``"gradient"``: α moves only by a Newton step longer than this, >= 0.
+        0 (default) follows every step; 0.01, the probes' ``alpha_tol``, flew moderate
+        turbulence closer to the probes but raised the step's p99 to 1.4 ms (README).
     b2_form : {"taylor", "chapter"}
         ``speed-linear``: the α column, ``∂f_d/∂α`` (Taylor, default) or the chapter's
         printed (8.32).
@@ -67,6 +71,7 @@ class PathSettings:
     alpha_tol: float = 0.01
     alpha_search: str = "probes"
     alpha_curvature_s: float = 2.0
+    alpha_deadband: float = 0.0
     b2_form: str = "taylor"
     horizon_rule: str = "cumulative"
 
@@ -96,6 +101,7 @@ class PathSettings:
             raise ScenarioError(f"path.alpha_search: expected 'probes' or 'gradient', "
                                 f"got {self.alpha_search!r}")
         _num("alpha_curvature_s", self.alpha_curvature_s)
+        _num("alpha_deadband", self.alpha_deadband, open_lo=False)
         if self.b2_form not in ("taylor", "chapter"):
             raise ScenarioError(f"path.b2_form: expected 'taylor' or 'chapter', got {self.b2_form!r}")
         if self.horizon_rule not in ("cumulative", "mean"):
