@@ -52,6 +52,8 @@ def _fly(case: dict) -> dict:
                                   seed=case["seed"],
                                   wind=Wind.from_meteo(case["wind"], math.radians(case["from"])))
         sc = sc.with_(simulation=sim)
+        if case.get("controller"):                 # a variant of the controller's settings
+            sc = sc.with_(controller=dataclasses.replace(sc.controller, **case["controller"]))
         if case.get("bank_rate") is not None:      # the planner, the MPC and L1 alike
             sc = sc.with_(limits=dataclasses.replace(sc.limits, bank_rate=case["bank_rate"]))
         traj = plan(sc.mission, sc.limits, sc.planner).trajectory

@@ -7,14 +7,13 @@ largest ``path_error_rms_m`` of each class are printed.
     python benchmarks/study_weights.py [--variants world,path-10-300,...] [--modes path]
         [--jobs 2]
 
-``--list`` prints the variants. The default grid takes about 2.5 min per variant and mode
+``--list`` prints the variants. The default grid takes about 40 s per variant and mode
 on 2 workers.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
@@ -41,22 +40,13 @@ GUSTS = ("light", "moderate")
 
 
 def _fly(case: tuple) -> tuple:
-    from threadpoolctl import threadpool_limits
-
-    from flatmpc.planner import plan
-    from flatmpc.runner import run_case
-    from flatmpc.scenario import load_scenario
-    from flatmpc.wind import Wind
+    """One flight of the grid, flown by ``bench_robust``'s case runner."""
+    from bench_robust import _fly as fly_case
 
     variant, mode, speed, direction, gusts, seed = case
-    with threadpool_limits(1):
-        sc = load_scenario("paper")
-        traj = plan(sc.mission, sc.limits, sc.planner).trajectory
-        cs = dataclasses.replace(sc.controller, **VARIANTS[variant])
-        sim = dataclasses.replace(sc.simulation, plant="6dof", gusts=gusts, seed=seed,
-                                  wind=Wind.from_meteo(speed, np.radians(direction)))
-        _, m = run_case(sc.with_(controller=cs, simulation=sim), traj, mode)
-    return variant, mode, speed, gusts, m.path_error_rms_m, m.completed
+    r = fly_case({"plant": "6dof", "gusts": gusts, "seed": seed, "wind": speed,
+                  "from": float(direction), "mode": mode, "controller": VARIANTS[variant]})
+    return variant, mode, speed, gusts, r["path_error_rms_m"], r["completed"]
 
 
 def main() -> None:
