@@ -1,4 +1,5 @@
-"""Per-step wall time of the path-following MPC modes (``path``, ``speed``, ``speed-linear``).
+"""Per-step wall time of the path-following MPC modes (``path``, ``speed``, ``speed-linear``;
+``speed-gradient`` is ``speed`` with its one-QP α step).
 
 Run: ``python benchmarks/bench_pathmpc.py [--steps N] [--wind 5@90] [--repeat 3]``. The reference is the
 paper scenario's (planned once); each mode flies it in closed loop on the 3-DOF plant under
@@ -23,14 +24,19 @@ from bench_mpc import timed_loop  # the same timed closed loop (this directory)
 from flatmpc.commands.simulate import make_plant
 from flatmpc.linearize import air_relative_reference
 from flatmpc.mpc import TrackingMPC
-from flatmpc.mpc import PathMPC, SpeedLinearMPC, SpeedMPC
+from flatmpc.mpc import PathMPC, PathSettings, SpeedLinearMPC, SpeedMPC
 from flatmpc.planner import plan
 from flatmpc.scenario import load_scenario
 from flatmpc.wind import parse_wind
 
-TARGET_MS = {"path": 0.3, "speed": 1.0, "speed-linear": 1.0}
+def _speed_gradient(traj, limits, settings) -> SpeedMPC:
+    """``speed`` with its one-QP α step (``PathSettings(alpha_search="gradient")``)."""
+    return SpeedMPC(traj, limits, settings, path=PathSettings(alpha_search="gradient"))
+
+
+TARGET_MS = {"path": 0.3, "speed": 1.0, "speed-gradient": 1.0, "speed-linear": 1.0}
 CLASSES = {"tracking": TrackingMPC, "path": PathMPC, "speed": SpeedMPC,
-           "speed-linear": SpeedLinearMPC}
+           "speed-gradient": _speed_gradient, "speed-linear": SpeedLinearMPC}
 
 
 def bench(mode: str, scenario, traj, steps: int) -> tuple[np.ndarray, np.ndarray]:
