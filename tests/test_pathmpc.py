@@ -196,8 +196,9 @@ def test_speed_search_finds_the_minimum_of_the_cost(paper_scenario, paper_trajec
 
 
 #: OSQP run to convergence, for the comparisons of the envelope gradient with differences
-#: of the optimal cost (these need the optimum, not OSQP's 1e-4 approximation of it).
-_TIGHT = {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iter": 50000, "polishing": True}
+#: of the optimal cost (these need the optimum, not OSQP's 1e-4 approximation of it; 1e-10
+#: agrees to the same 1 % and takes 40 s in the cell case, 1e-8 0.9 s).
+_TIGHT = {"eps_abs": 1e-8, "eps_rel": 1e-8, "max_iter": 50000, "polishing": True}
 
 
 @pytest.mark.parametrize("affine", ["reference", "cell"])
