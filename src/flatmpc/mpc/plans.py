@@ -146,8 +146,6 @@ class SpeedSearch(PlanStrategy):
         self.evaluations = 0
         self._cost: float | None = math.nan
         self._cost_of: tuple[Any, ...] = ()
-        self.gradient = math.nan
-        self.curvature = math.nan
         self._last: tuple[Any, ...] | None = None
         self._every = max(1, round(path.alpha_curvature_s / problem.Te))
         self.reset()

@@ -754,7 +754,7 @@ class LinearMPC:
             Step of the difference, > 0.
         """
         N = self.N
-        y = self._dual()
+        y = self._solution("cost_gradient")[1]
         upper = y > 0.0
         b0 = np.where(upper, self._u, self._l)
         xr, ur, d_s, c_s = side
@@ -768,23 +768,19 @@ class LinearMPC:
         Jr = self._rate_cost(ur + dus, ur, u_prev) - self._rate_cost(back + dus, back, u_prev)
         return (0.5 * Jr - float(y @ (b1 - b0)) / self._scale) / eps
 
-    def _dual(self) -> np.ndarray:
-        """OSQP's last dual iterate (a view; not to be written)."""
+    def _solution(self, caller: str) -> tuple[np.ndarray, np.ndarray]:
+        """OSQP's last primal and dual iterate ``(x, y)`` as views (not to be written)."""
         core = getattr(self._solver, "_solver", None)
         if core is not None and hasattr(core, "solution"):
-            return np.asarray(core.solution.y)
+            return np.asarray(core.solution.x), np.asarray(core.solution.y)
         if self._last_res is None:
-            raise SolverError("cost_gradient: no solve yet")
-        return np.asarray(self._last_res.y)
+            raise SolverError(f"{caller}: no solve yet")
+        return np.asarray(self._last_res.x), np.asarray(self._last_res.y)
 
     def iterate(self) -> tuple[np.ndarray, np.ndarray]:
         """Copies of OSQP's last primal and dual iterate ``(x, y)`` (after a solve)."""
-        core = getattr(self._solver, "_solver", None)
-        if core is not None and hasattr(core, "solution"):
-            return np.array(core.solution.x, float), np.array(core.solution.y, float)
-        if self._last_res is None:
-            raise SolverError("iterate: no solve yet")
-        return np.array(self._last_res.x, float), np.array(self._last_res.y, float)
+        x, y = self._solution("iterate")
+        return np.array(x, float), np.array(y, float)
 
     def adopt_plan(self, sol: MPCSolution) -> None:
         """Make ``sol`` (a solved plan of this QP) the plan a later failed solve shifts
