@@ -10,7 +10,11 @@ table. The ring of starts is 50, 150 and 300 m outside the paper loop from its p
     python benchmarks/bench_robust.py [--jobs 2] [--modes path,tracking,l1]
         [--directions 0,90,180,270] [--seeds 0] [--headings 0,90,180,270]
         [--only all|6dof|3dof] [--speeds 0,4,8] [--gusts light,moderate]
-        [--offsets 50,150,300] [--bank-rate 0.04] [--out FILE.json]
+        [--offsets 50,150,300] [--bank-rate 0.04] [--set FIELD=VALUE ...] [--out FILE.json]
+
+``--set`` changes a field of the scenario's ``[controller]`` for every flight, e.g.
+``--set tracking_retime=2`` (the value is read as a number, or as a tuple of numbers
+with commas: ``--set Q=10,300,0.1``).
 
 Besides the modes of ``flatmpc simulate``, ``--modes`` takes ``speed-gradient``: the
 ``speed`` mode with its one-QP α step (``PathSettings(alpha_search="gradient")``).
@@ -165,7 +169,19 @@ def main() -> None:
                     help="bank-rate limit [rad/s] for the planner, the MPC and L1 (default: the "
                          "scenario's, the chapter's 0.04)")
     ap.add_argument("--offsets", default="50,150,300", help="3-DOF distances of the starts [m]")
+    ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                    help="a controller field for every flight (repeatable)")
     a = ap.parse_args()
+    controller = {}
+    for item in a.set:
+        key, sep, val = item.partition("=")
+        if not sep or not key:
+            ap.error(f"--set: expected FIELD=VALUE, got {item!r}")
+        try:
+            nums = tuple(float(v) for v in val.split(","))
+        except ValueError:
+            ap.error(f"--set {key}: expected a number or numbers with commas, got {val!r}")
+        controller[key] = nums[0] if len(nums) == 1 else nums
     modes = a.modes.split(",")
     dirs = [float(v) for v in a.directions.split(",")]
     seeds = [int(v) for v in a.seeds.split(",")]
@@ -177,14 +193,15 @@ def main() -> None:
                     for mode in modes:
                         cases.append({"class": f"6dof, {speed:g} m/s, {gusts}", "plant": "6dof",
                                       "gusts": gusts, "seed": seed, "wind": speed, "from": d,
-                                      "mode": mode, "bank_rate": a.bank_rate})
+                                      "mode": mode, "bank_rate": a.bank_rate,
+                                      "controller": controller})
     for off in ((float(v) for v in a.offsets.split(",")) if a.only != "6dof" else ()):
         for hd in (float(v) for v in a.headings.split(",")):
             for mode in modes:
                 cases.append({"class": f"3dof, start {off:g} m off", "plant": "3dof",
                               "gusts": "none", "seed": 0, "wind": 0.0, "from": 0.0,
                               "mode": mode, "offset": off, "heading": hd,
-                              "bank_rate": a.bank_rate})
+                              "bank_rate": a.bank_rate, "controller": controller})
     t0 = time.perf_counter()
     with ProcessPoolExecutor(a.jobs) as ex:
         rows = list(ex.map(_fly, cases))

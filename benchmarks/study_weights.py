@@ -31,6 +31,11 @@ VARIANTS: dict[str, dict] = {
     "path-10-300": {},
     "path-30-300": {"Q": (30.0, 300.0, 0.1)},
     "path-10-1000": {"Q": (10.0, 1000.0, 0.1)},
+    # tracking's clock: re-timed by (8.20) past this distance (default 10 m)
+    "retime-5": {"tracking_retime": 5.0},
+    "retime-3": {"tracking_retime": 3.0},
+    "retime-2": {"tracking_retime": 2.0},
+    "retime-1": {"tracking_retime": 1.0},
 }
 
 #: (wind speed [m/s], directions it blows from [deg]) of the grid.

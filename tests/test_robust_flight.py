@@ -67,6 +67,22 @@ def test_tracking_retimes_from_a_start_facing_away(paper_scenario, paper_traject
 
 
 @pytest.mark.slow
+def test_tracking_in_light_turbulence_holds_half_of_l1s_error(paper_scenario, paper_trajectory):
+    """6-DOF, calm air, light turbulence, seed 2. Re-timed only past 10 m (the default
+    until 2026-12-15), tracking flew 1.64 m rms against L1's 1.93 m, its reference point
+    up to 10 m ahead of or behind the vehicle. Re-timed past 2 m (``tracking_retime``) it flies 0.70 m, and its clock still runs on
+    the nominal time in almost every step."""
+    sc = _with_sim(paper_scenario, plant="6dof", gusts="light", seed=2)
+    assert sc.controller.tracking_retime == 2.0
+    _, m = run_case(sc, paper_trajectory, "tracking")
+    _, m_l1 = run_case(sc, paper_trajectory, "l1")
+    assert m.completed
+    assert m.path_error_rms_m < 0.5 * m_l1.path_error_rms_m, (m.path_error_rms_m,
+                                                               m_l1.path_error_rms_m)
+    assert 0 < m.retimings < 0.05 * m.steps
+
+
+@pytest.mark.slow
 def test_gusty_6dof_flight_has_no_limit_cycle_at_the_bank_rate_limit(paper_scenario,
                                                                       paper_trajectory):
     """6-DOF, 4 m/s from the east, light turbulence, seed 0: the 3.5 s horizon fell into a

@@ -233,7 +233,9 @@ class ControllerSettings:
         the vehicle is farther than this from its reference point [m] (the chapter's
         "whenever the real trajectory steers too far away from the reference"); the
         re-timings are counted (``retimings`` in the metrics). ``inf``: never (pure
-        time-based tracking, the chapter's (8.18)).
+        time-based tracking, the chapter's (8.18)). Default 2 m: within it the clock runs
+        on the nominal time (the clean flights never re-time); in light turbulence on the
+        6-DOF plant 10 m flew 1.4–1.7× the path error of 2 m (README, "Robust flight").
     wind_filter_s : float
         Time constant of the wind estimator's mean-wind filter [s]
         (:class:`flatmpc.mpc.WindEstimator`): long against the correlation time of
@@ -293,7 +295,7 @@ class ControllerSettings:
     alpha_weight: float = 1.0
     adaptive_horizon: bool = False
     retime_threshold: float = 0.0
-    tracking_retime: float = 10.0
+    tracking_retime: float = 2.0
     wind_filter_s: float = 30.0
     gust_filter_s: float = 0.1
     gust_decay_s: float = 6.0

@@ -19,7 +19,7 @@ mode               clock                                               plan
 ``tracking`` — time-based tracking, (8.18)–(8.19)
     The reference is sampled at ``τ + t_s`` with ``τ`` advancing with time (at the
     wind-feasible rate σ when ``controller.timing = "wind-feasible"``). With a finite
-    ``controller.tracking_retime`` (default 10 m) its clock is re-initialised by (8.20)
+    ``controller.tracking_retime`` (default 2 m) its clock is re-initialised by (8.20)
     whenever the vehicle is farther than that from its reference point (the path modes'
     clock under a threshold, counted as ``retimings`` in the metrics); ``inf`` is the
     chapter's literal tracking (``paper-literal``).
