@@ -71,8 +71,7 @@ def _fly(case: dict) -> dict:
         t0 = time.perf_counter()
         res, m = run_case(sc, traj, mode, start, heading, controller_factory=factory)
         wall = time.perf_counter() - t0
-        extra = {"bank_rate_saturation": rate_saturation(res.u[:, 1], res.Te,
-                                                         sc.limits.bank_rate)}
+        extra = {}
         if start is not None:
             extra.update(after_capture(traj, res, m))
     return {**case, **m.to_dict(), **extra, "wall": wall}
@@ -98,14 +97,6 @@ def ring_start(traj, offset: float) -> np.ndarray:
     if abs(cp.distance - offset) > 1.0:
         raise RuntimeError(f"ring start {offset} m: nearest path point {cp.distance:.0f} m away")
     return np.array([*p, traj.altitude])
-
-
-def rate_saturation(bank: np.ndarray, Te: float, bank_rate: float) -> float:
-    """Fraction of the control steps whose bank command moves at (≥ 98 % of) the bank-rate
-    limit: near 1, the vehicle's roll authority, not the controller, bounds what it holds."""
-    if bank.size < 2:
-        return 0.0
-    return float(np.mean(np.abs(np.diff(bank)) >= 0.98 * bank_rate * Te))
 
 
 def after_capture(traj, res, m) -> dict:

@@ -92,6 +92,20 @@ def test_input_and_rate_violations_in_their_units():
     assert compute_metrics(flight(traj, 0.0, u=u), traj, Limits()).rate_violation_max == 0.0
 
 
+def test_bank_rate_saturation_counts_the_steps_at_the_rate_limit():
+    traj = line_reference()
+    u = flight(traj, 0.0).u.copy()                   # 101 steps of Te = 0.1 s
+    u[:, 1] = 0.0
+    step = Limits().bank_rate * 0.1                  # the largest bank step allowed
+    u[11:31, 1] = step * np.arange(1, 21)            # 20 steps of a full-rate ramp
+    u[31:41, 1] = u[30, 1] - 0.97 * step * np.arange(1, 11)   # 10 steps below 98 %
+    u[41:, 1] = u[40, 1]
+    m = compute_metrics(flight(traj, 0.0, u=u), traj, Limits())
+    assert m.bank_rate_saturation == pytest.approx(20 / 100)
+    assert m.rate_violation_max == 0.0
+    assert compute_metrics(flight(traj, 0.0), traj, Limits()).bank_rate_saturation == 0.0
+
+
 def test_solve_time_statistics_and_failures():
     traj = line_reference()
     n = flight(traj).steps

@@ -125,12 +125,11 @@ def test_moderate_turbulence_is_bounded_by_the_bank_rate(paper_scenario):
     sc = _with_sim(paper_scenario, plant="6dof", gusts="moderate", seed=0)
     sc = sc.with_(limits=dataclasses.replace(sc.limits, bank_rate=0.1))
     traj = plan(sc.mission, sc.limits, sc.planner).trajectory
-    res, m = run_case(sc, traj, "path")
+    _, m = run_case(sc, traj, "path")
     _, m_l1 = run_case(sc, traj, "l1")
     assert m.completed and m_l1.completed
     assert m.path_error_rms_m < 1.5 and m.path_error_rms_m < 0.5 * m_l1.path_error_rms_m
-    at_limit = np.abs(np.diff(res.u[:, 1])) >= 0.98 * sc.limits.bank_rate * res.Te
-    assert at_limit.mean() < 0.25
+    assert m.bank_rate_saturation < 0.25
     assert m.input_violation_max == 0.0 and m.rate_violation_max == 0.0
 
 

@@ -36,6 +36,11 @@ the altitude ``y[:, 3]``) recorded once per controller step; inputs are the *com
     Largest exceedance of the rate limits by consecutive commands,
     ``max_k,i max(0, |u_k+1,i − u_k,i| / Te − rate_i)`` (m/s², rad/s); below ``1e-9``
     (rounding of the difference of two floats divided by ``Te``) counts as zero.
+``bank_rate_saturation``
+    Fraction of the consecutive command pairs whose bank moves at the bank-rate limit,
+    ``mean_k [|Φ_k+1 − Φ_k| ≥ 0.98 · Φ̇_max · Te]`` (0 for fewer than two steps or no
+    finite limit): near 1, the vehicle's roll authority, not the controller, bounds
+    what it holds (README, "Robust flight").
 ``solve_ms_median``, ``solve_ms_p99``
     Median and 99th percentile of the per-step optimisation wall time [ms].
 ``solver_failures``
@@ -86,6 +91,8 @@ SKIP_RADIUS_M = 50.0
 COMPLETION_RADIUS_M = 50.0
 
 _VIOLATION_TOL = 1e-9
+#: A bank step of at least this fraction of ``bank_rate · Te`` is at the rate limit.
+_AT_RATE_LIMIT = 0.98
 _PATH_SPACING_M = 0.5
 _CANDIDATES = 8
 
@@ -113,6 +120,7 @@ class Metrics:
     solver_unconverged: int = 0
     retimings: int = 0
     waypoints_skipped: int = 0
+    bank_rate_saturation: float = 0.0
 
     def to_dict(self) -> dict[str, Any]:
         """Plain JSON-able dict."""
@@ -288,10 +296,14 @@ def compute_metrics(result: SimResult, trajectory: Trajectory, limits: Limits,
     umax = np.asarray(limits.u_max)
     box = np.maximum(0.0, np.maximum(u - umax, umin - u)).max()
     if n > 1:
-        rate = np.abs(np.diff(u, axis=0)) / result.Te - np.asarray(limits.du_max)
+        du = np.abs(np.diff(u, axis=0))
+        rate = du / result.Te - np.asarray(limits.du_max)
         rate_v = max(0.0, float(rate.max()))
+        bank_step = float(limits.du_max[1]) * result.Te
+        at_limit = (float(np.mean(du[:, 1] >= _AT_RATE_LIMIT * bank_step))
+                    if np.isfinite(bank_step) else 0.0)
     else:
-        rate_v = 0.0
+        rate_v = at_limit = 0.0
     box = float(box) if box > _VIOLATION_TOL else 0.0
     rate_v = rate_v if rate_v > _VIOLATION_TOL else 0.0
     fails = int(np.isin(result.status, (SolverStatus.FALLBACK_SHIFT, SolverStatus.FALLBACK_REF)).sum())
@@ -316,4 +328,5 @@ def compute_metrics(result: SimResult, trajectory: Trajectory, limits: Limits,
         altitude_error_max_m=alt_err,
         solver_unconverged=int(np.count_nonzero(result.status == SolverStatus.MAX_ITER)),
         retimings=int(np.count_nonzero(np.isfinite(result.tau_c))),
+        bank_rate_saturation=at_limit,
     )
