@@ -73,8 +73,9 @@ def test_compiled_controller_equals_python(case, projects, mode):
 @needs_cc
 @pytest.mark.slow
 def test_compiled_controller_equals_python_on_6dof_in_turbulence(case, tmp_path):
-    """The turn-gain map (k != 1), the gust in the model, the path-frame weights and the
-    capture, on the 6-DOF plant in 8 m/s and moderate turbulence.
+    """The turn-gain map (k != 1), the lead of the identified response delay, the gust in
+    the model, the path-frame weights and the capture, on the 6-DOF plant in 8 m/s and
+    moderate turbulence.
 
     With OSQP's termination test every iteration. The commands agree to rounding
     (1e-12 at the first steps), and turbulence amplifies it: here they agreed to 1e-8
@@ -88,6 +89,7 @@ def test_compiled_controller_equals_python_on_6dof_in_turbulence(case, tmp_path)
                   controller=dataclasses.replace(sc.controller, osqp_check_termination=1))
     proj = generate(sc, tr, "path", tmp_path / "p6")
     assert proj.manifest["turn_gain"] != 1.0
+    assert proj.manifest["response_delay_s"] == pytest.approx(0.2)
     build(proj.path)
     res_py, m_py = run_case(sc, tr, "path")
     res_c, m_c = run_case(sc, tr, "path",
@@ -155,6 +157,11 @@ def test_cli_simulate_with_controller(projects, capsys):
     assert out["completed"] and out["path_error_rms_m"] < 0.01
     assert main(["simulate", "paper", "--controller", str(d), "--mode", "tracking"]) == 2
     assert "compiled 'path' controller" in capsys.readouterr().err
+    # made for the 3-DOF plant (k = 1, no delay), flown on the 6-DOF one: both are named
+    assert main(["simulate", "paper", "--plant", "6dof", "--controller", str(d), "--json"]) == 0
+    err = capsys.readouterr().err
+    assert "turn gain 1, the 6dof plant's is 0.943" in err
+    assert "response delay 0, the 6dof plant's is 0.2" in err
 
 
 def test_generate_refuses_what_it_cannot_export(case, tmp_path):

@@ -150,6 +150,61 @@ def test_6dof_turn_gain_is_identified_and_shrinks_the_calm_floor(paper_scenario,
     assert m.rate_violation_max == 0.0 and m.input_violation_max == 0.0
 
 
+@pytest.mark.slow
+def test_response_delay_is_identified_and_its_lead_holds_moderate_turbulence(paper_scenario,
+                                                                            paper_trajectory):
+    """The Aerosonde's turn answers its bank command 0.2 s late (the roll loop and the
+    airframe's yaw response); the runner identifies it (0 for the 3-DOF plant) and the QP
+    plans from the state that far ahead. 6-DOF, 4 m/s from the north-east, moderate
+    turbulence, seed 0: 4.66 m rms without the lead, 1.20 m with it."""
+    from flatmpc.runner import identified
+
+    sc = _with_sim(paper_scenario, plant="6dof", wind="4@45", gusts="moderate", seed=0)
+    d6 = identified(sc, paper_trajectory).controller.response_delay_s
+    d3 = identified(_with_sim(paper_scenario, plant="3dof"), paper_trajectory).controller
+    assert d6 == pytest.approx(0.2) and d3.response_delay_s == 0.0
+    _, m = run_case(sc, paper_trajectory, "path")
+    _, m0 = run_case(sc.with_(controller=dataclasses.replace(sc.controller, response_delay_s=0.0)),
+                     paper_trajectory, "path")
+    _, m_l1 = run_case(sc, paper_trajectory, "l1")
+    assert m.completed
+    assert m.path_error_rms_m < 0.5 * m0.path_error_rms_m, (m.path_error_rms_m, m0.path_error_rms_m)
+    assert m.path_error_rms_m < 0.5 * m_l1.path_error_rms_m, (m.path_error_rms_m,
+                                                               m_l1.path_error_rms_m)
+    assert m.rate_violation_max == 0.0 and m.input_violation_max == 0.0
+
+
+def test_lead_is_the_constant_turn_in_the_current_wind(paper_scenario, paper_trajectory):
+    """``MPCController._lead`` against the integrated model: airspeed, bank and wind held."""
+    from scipy.integrate import solve_ivp
+
+    from flatmpc.modes import make_controller
+
+    sc = paper_scenario.with_(controller=dataclasses.replace(paper_scenario.controller,
+                                                             response_delay_s=0.7,
+                                                             turn_gain=0.9))
+    c = make_controller("path", sc, paper_trajectory)
+    assert c.response_delay == 0.7
+    w, gust = np.array([3.0, -2.0]), np.array([0.5, 1.0])
+    for phi in (0.25, -0.1, 0.0):
+        x0 = np.array([10.0, -5.0, 2.0])
+        y = np.array([*x0, 150.0, 23.0, phi])
+        got = c._lead(x0.copy(), y, w, gust).copy()
+
+        def f(t, x):
+            return [23.0 * math.cos(x[2]) + 3.5, 23.0 * math.sin(x[2]) - 1.0,
+                    0.9 * 9.81 * math.tan(phi) / 23.0]
+
+        ref = solve_ivp(f, (0.0, 0.7), x0, rtol=1e-12, atol=1e-12).y[:, -1]
+        np.testing.assert_allclose(got, ref, atol=1e-9)
+
+
+def test_response_delay_is_validated(paper_scenario):
+    for bad in (-0.1, 3.0, float("nan"), True, "guess"):
+        with pytest.raises(ScenarioError, match="controller.response_delay_s"):
+            dataclasses.replace(paper_scenario.controller, response_delay_s=bad)
+
+
 def test_start_parsing_takes_a_heading_and_negative_lists():
     p, h = parse_start("-30,-800,150,45")
     np.testing.assert_array_equal(p, [-30.0, -800.0, 150.0])

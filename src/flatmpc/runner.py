@@ -50,34 +50,53 @@ def make_plant(scenario: Scenario) -> Plant:
     return plant
 
 
-#: Identified turn gains of the plants flown in this process, by plant and conditions.
+#: Identified turn gains and response delays of the plants flown in this process, by
+#: plant and conditions.
 _TURN_GAINS: dict[tuple[Any, ...], float] = {}
+_DELAYS: dict[tuple[Any, ...], float] = {}
 
 
 def identified(scenario: Scenario, trajectory: Trajectory) -> Scenario:
-    """``scenario`` with ``controller.turn_gain = "identify"`` resolved: the turn-rate gain
-    of its plant under the inner loops, identified in calm air at the reference's initial
-    airspeed (:func:`~flatmpc.mpc.turn_gain.identify_turn_gain`), to three decimals (1
-    for the 3-DOF plant). Other scenarios are returned as they are."""
+    """``scenario`` with ``controller.turn_gain = "identify"`` and ``controller.
+    response_delay_s = "identify"`` resolved on its plant under the inner loops, in calm
+    air at the reference's initial airspeed: the turn-rate gain
+    (:func:`~flatmpc.mpc.turn_gain.identify_turn_gain`, to three decimals; 1 for the 3-DOF
+    plant), then the delay of the turn behind the bank command
+    (:func:`~flatmpc.mpc.turn_gain.identify_response_delay`, with that gain; 0 for the
+    3-DOF plant). Other scenarios are returned as they are."""
     import dataclasses
 
     cs = scenario.controller
-    if cs.turn_gain != "identify":
+    if cs.turn_gain != "identify" and cs.response_delay_s != "identify":
         return scenario
-    from .mpc.turn_gain import identify_turn_gain
+    from .mpc.turn_gain import identify_response_delay, identify_turn_gain
     from .wind import Wind
 
     sim, lim = scenario.simulation, scenario.limits
     va = float(np.clip(trajectory.input(np.array([trajectory.t0]))[0, 0],
                        lim.airspeed_min, lim.airspeed_max))
+    calm = dataclasses.replace(sim, wind=Wind(), gusts="none", noise_std=None, delay_steps=0,
+                               nan_rate=0.0, outlier_rate=0.0)
     key = (sim.plant, lim, cs.Te, round(va, 3))
-    k = _TURN_GAINS.get(key)
-    if k is None:
-        calm = dataclasses.replace(sim, wind=Wind(), gusts="none", noise_std=None, delay_steps=0,
-                                   nan_rate=0.0, outlier_rate=0.0)
-        plant = make_plant(scenario.with_(simulation=calm))
-        k = _TURN_GAINS[key] = round(identify_turn_gain(plant, va, Te=cs.Te), 3)
-    return scenario.with_(controller=dataclasses.replace(cs, turn_gain=k))
+    changes: dict[str, float] = {}
+    k = cs.turn_gain
+    if k == "identify":
+        k = _TURN_GAINS.get(key)
+        if k is None:
+            plant = make_plant(scenario.with_(simulation=calm))
+            k = _TURN_GAINS[key] = round(identify_turn_gain(plant, va, Te=cs.Te), 3)
+        changes["turn_gain"] = k
+    if cs.response_delay_s == "identify":
+        gain = float(k) if not isinstance(k, str) else 1.0
+        dkey = (*key, gain)
+        d = _DELAYS.get(dkey)
+        if d is None:
+            plant = make_plant(scenario.with_(simulation=calm))
+            d = _DELAYS[dkey] = identify_response_delay(plant, va, gain, Te=cs.Te,
+                                                        bank=min(0.3, lim.bank),
+                                                        bank_rate=lim.bank_rate)
+        changes["response_delay_s"] = d
+    return scenario.with_(controller=dataclasses.replace(cs, **changes))
 
 
 def references_from_meta(meta: dict[str, Any]) -> list[tuple[float, Trajectory, float]]:

@@ -259,6 +259,16 @@ class ControllerSettings:
         controller built directly, without the runner, takes 1); ``"estimate"``: least
         squares in flight (biased low, to 0.8–0.87, in moderate turbulence); a number fixes
         it; 1 is the chapter's coordinated turn (no map).
+    response_delay_s : "identify" or float
+        Delay of the vehicle's turn behind the bank command [s], compensated: the QP
+        plans from the state predicted this far ahead (the measured airspeed and bank and
+        the current wind held) against the reference as far ahead, so that its first
+        command is the one the vehicle's turn will answer. ``"identify"`` (default): the
+        runner identifies it on the scenario's plant in calm air before the flight
+        (:func:`~flatmpc.mpc.turn_gain.identify_response_delay`: 0.2 s for the 6-DOF
+        Aerosonde under its autopilot, 0 for the 3-DOF plant; a controller built
+        directly, without the runner, takes 0); a number ≥ 0 fixes it; 0 is the chapter's
+        instantaneous model.
     wind_tol : float
         The linearization tables and the wind-feasible timing are rebuilt along the
         wind-aware reference when the mean wind estimate moved more than this from theirs
@@ -300,6 +310,7 @@ class ControllerSettings:
     gust_filter_s: float = 0.1
     gust_decay_s: float = 6.0
     turn_gain: str | float = "identify"
+    response_delay_s: str | float = "identify"
     wind_tol: float = 0.5
     osqp_check_termination: int = 10
 
@@ -376,6 +387,13 @@ class ControllerSettings:
                 raise ScenarioError(f"controller.turn_gain: expected 'identify', 'estimate' or a "
                                     f"number in [0.5, 2], got {tg!r}")
             object.__setattr__(self, "turn_gain", float(tg))
+        rd = self.response_delay_s
+        if rd != "identify":
+            if (isinstance(rd, bool) or not isinstance(rd, (int, float))
+                    or not 0.0 <= rd <= 2.0):
+                raise ScenarioError(f"controller.response_delay_s: expected 'identify' or a "
+                                    f"delay in [0, 2] s, got {rd!r}")
+            object.__setattr__(self, "response_delay_s", float(rd))
 
     @property
     def dt_pred(self) -> float:

@@ -100,6 +100,9 @@ def _check_supported(scenario: Scenario, mode: str) -> None:
     if isinstance(c.turn_gain, str):
         raise ScenarioError(f"controller.turn_gain: the C export needs a fixed gain (a number, "
                             f"or 'identify' resolved first), got {c.turn_gain!r}")
+    if isinstance(c.response_delay_s, str):
+        raise ScenarioError(f"controller.response_delay_s: the C export needs a fixed delay (a "
+                            f"number, or 'identify' resolved first), got {c.response_delay_s!r}")
     if scenario.events or scenario.moving_target is not None:
         raise ScenarioError("events: the C export flies one reference; this scenario replans")
 
@@ -219,6 +222,7 @@ def generate(scenario: Scenario, trajectory: Trajectory, mode: str, out: str | P
         ("double", "fmpc_capture_max", path.capture_max),
         ("double", "fmpc_capture_gain", path.capture_gain),
         ("double", "fmpc_turn_k", turn_k),
+        ("double", "fmpc_response_delay", float(ctrl.response_delay)),
         ("double", "fmpc_sim_t_end", trajectory.tf + scenario.simulation.margin_s),
     ]
     arrays: list[tuple[str, str, Any]] = [
@@ -295,6 +299,7 @@ def generate(scenario: Scenario, trajectory: Trajectory, mode: str, out: str | P
                 "trajectory": trajectory_digest(trajectory), "t0": trajectory.t0,
                 "tf": trajectory.tf, "horizon": N, "stage_dts": [float(v) for v in h],
                 "n_lin": table.n_lin, "turn_gain": turn_k,
+                "response_delay_s": float(ctrl.response_delay),
                 "osqp_check_termination": int(mpc._settings["check_termination"]), "qp": {"variables": mpc.n_var,
                                                                  "constraints": mpc.n_con},
                 "grid": {"reference_step_s": sampler.h, "points": n_grid},

@@ -157,11 +157,13 @@ def run(args: argparse.Namespace) -> int:
     if args.controller is not None:
         from ..runner import identified
 
-        k = identified(sc, traj).controller.turn_gain
-        if isinstance(k, float) and abs(k - float(probe["turn_gain"])) > 1e-9:
-            print(f"flatmpc simulate: warning: {args.controller} was generated with the turn "
-                  f"gain {probe['turn_gain']:g}, the {sc.simulation.plant} plant's is {k:g} "
-                  f"(generate it with --plant {sc.simulation.plant})", file=sys.stderr)
+        ident = identified(sc, traj).controller
+        for key, name in (("turn_gain", "turn gain"), ("response_delay_s", "response delay")):
+            v, made = getattr(ident, key), probe.get(key)
+            if isinstance(v, float) and made is not None and abs(v - float(made)) > 1e-9:
+                print(f"flatmpc simulate: warning: {args.controller} was generated with the "
+                      f"{name} {float(made):g}, the {sc.simulation.plant} plant's is {v:g} "
+                      f"(generate it with --plant {sc.simulation.plant})", file=sys.stderr)
     res, met = run_case(sc, traj, args.mode, start, heading, controller_factory=factory)
     summary = {"scenario": sc.name, "mode": args.mode, "plant": sc.simulation.plant,
                "wind": sc.simulation.wind.label(), **met.to_dict()}

@@ -11,7 +11,9 @@ is this controller with a clock (:mod:`flatmpc.mpc.clock`) and a plan strategy
    (:meth:`~flatmpc.mpc.horizon.Horizon.model_wind`);
 2. **turn gain**: the vehicle's turn-rate gain (:class:`~flatmpc.mpc.turn_gain.TurnGain`),
    which maps the QP's bank to the command;
-3. **clock**: the virtual time τ of the step (nominal, or re-timed by (8.20));
+3. **clock**: the virtual time τ of the step (nominal, or re-timed by (8.20)); with a
+   response delay (``settings.response_delay_s``) the QP plans from the state predicted
+   that far ahead, against the reference as far ahead;
 4. **horizon**: the QP of the next horizon length (Remark 8.8 for the α modes);
 5. **plan**: one or more QP solves (:meth:`~flatmpc.mpc.plans.PlanStrategy.plan`);
 6. **record**: the command ``u_0``, :attr:`MPCController.info` and the per-step record.
@@ -19,6 +21,7 @@ is this controller with a clock (:mod:`flatmpc.mpc.clock`) and a plan strategy
 
 from __future__ import annotations
 
+import math
 import time
 from typing import Any, Callable
 
@@ -85,6 +88,9 @@ class MPCController(Controller):
     strategy : PlanStrategy
     turn : TurnGain
         The vehicle's turn-rate gain and the bank map (``settings.turn_gain``).
+    response_delay : float
+        The compensated delay of the vehicle's turn [s] (``settings.response_delay_s``;
+        0 when it is left ``"identify"`` without the runner).
     wind_estimate : ndarray (2,)
         Wind used at the last step.
     last_solution : MPCSolution or None
@@ -144,6 +150,10 @@ class MPCController(Controller):
         tg = s.turn_gain            # "identify" is resolved by the runner; unresolved: 1
         self.turn = TurnGain(float(sys_.g), None if tg == "estimate"
                              else 1.0 if tg == "identify" else float(tg))
+        rd = s.response_delay_s            # "identify" is resolved by the runner; unresolved: 0
+        self.response_delay = 0.0 if isinstance(rd, str) else float(rd)
+        self._g = float(sys_.g)
+        self._x_lead = np.empty(3)
         self._u_prev = np.array([limits.u_min[0], 0.0])
         self._u_plan = self._u_prev.copy()
         self._t_prev: float | None = None
@@ -228,6 +238,28 @@ class MPCController(Controller):
         self.models.update(w_ref)
         return w, w_ref, w_mod, gust, dt
 
+    def _lead(self, x: np.ndarray, y: np.ndarray, w: np.ndarray, gust: np.ndarray) -> np.ndarray:
+        """The state :attr:`response_delay` ahead of ``x``: the measured airspeed and bank
+        (``y[4]``, ``y[5]``) held, turning at the applied gain's ``k g tan Φ / v_a``, in the
+        current wind ``w + gust`` (closed form of the constant turn)."""
+        d = self.response_delay
+        va = float(y[4])
+        psi = float(x[2])
+        r = self.turn.k * self._g * math.tan(float(y[5])) / va
+        out = self._x_lead
+        if abs(r * d) > 1e-9:
+            p1 = psi + r * d
+            out[0] = x[0] + va / r * (math.sin(p1) - math.sin(psi))
+            out[1] = x[1] - va / r * (math.cos(p1) - math.cos(psi))
+            out[2] = p1
+        else:
+            out[0] = x[0] + va * d * math.cos(psi)
+            out[1] = x[1] + va * d * math.sin(psi)
+            out[2] = psi
+        out[0] += d * (float(w[0]) + float(gust[0]))
+        out[1] += d * (float(w[1]) + float(gust[1]))
+        return out
+
     def step(self, t: float, y: np.ndarray) -> np.ndarray:
         """Command ``(v_a, Φ)`` for the measurement ``y = (x, y, Ψ, h, v_a, Φ)`` at ``t``."""
         t_start = time.perf_counter()
@@ -244,8 +276,12 @@ class MPCController(Controller):
         tau = clock.advance(t, y, dt, strategy.alpha)
         hz = self.horizon(strategy.next_horizon())
         x = clock.shown_state(y)
+        tau_plan = tau
+        if self.response_delay > 0.0:
+            x = self._lead(x, y, w, gust)
+            tau_plan = tau + self.response_delay * strategy.alpha * self.models.rate(tau)
         w_mod = hz.model_wind(w_mod, gust)
-        sol, x_ref, u_ref, alpha = strategy.plan(hz, x, up, tau, w_ref, w_mod)
+        sol, x_ref, u_ref, alpha = strategy.plan(hz, x, up, tau_plan, w_ref, w_mod)
         strategy.alpha = alpha
         u = sol.u[0, :2].copy()
         if turn.k != 1.0:              # the QP's bank → the command (within the real limits)

@@ -38,7 +38,9 @@ Default tracking problem
     in the prediction model (``wind_model``), a 9 s look-ahead of 20 stages (4 of 0.25 s,
     16 of 0.5 s; ``prediction_dt = "auto"``), RK4, the model expanded about the
     reference (``affine = "reference"``), a **Riccati terminal cost** of the local
-    linearization and an **input-rate penalty** ``S = R · (1 s)²``.
+    linearization and an **input-rate penalty** ``S = R · (1 s)²``; on a plant whose turn
+    lags its bank command (the 6-DOF one, identified by the runner) the QP plans from the
+    state that delay ahead (``response_delay_s``, :meth:`MPCController._lead`).
     ``benchmarks/bench_mpc.py --study`` prints the effect of switching each choice off;
     the README has the measured numbers.
 

@@ -24,7 +24,7 @@ import numpy as np
 from ..errors import ScenarioError
 from ..plant import Plant
 
-__all__ = ["TurnGain", "identify_turn_gain"]
+__all__ = ["TurnGain", "identify_response_delay", "identify_turn_gain"]
 
 
 class TurnGain:
@@ -171,3 +171,41 @@ def identify_turn_gain(plant: Plant, airspeed: float, bank: float = 0.2, Te: flo
         raise ScenarioError(f"controller.turn_gain: the plant's identified turn gain {k!r} is "
                             f"outside [0.5, 2]; give a number instead of 'identify'")
     return k
+
+
+def identify_response_delay(plant: Plant, airspeed: float, k: float = 1.0, Te: float = 0.01,
+                            bank: float = 0.3, bank_rate: float = 0.04, max_delay: float = 1.0,
+                            g: float = 9.81) -> float:
+    """Delay of a plant's turn behind its bank command [s], under its inner loops.
+
+    The plant (give it calm air) is flown at ``airspeed`` through bank reversals at the
+    rate limit (0 → ``bank`` → −``bank`` → 0 at ``bank_rate``); the delay is the shift
+    ``d`` (a multiple of ``Te`` up to ``max_delay``) that best fits, in least squares,
+    the measured heading rate by the model's ``k g tan Φ_c(t − d) / v_a`` of the
+    commanded bank. The 6-DOF Aerosonde under its autopilot turns 0.2 s behind its
+    command (the roll loop's 0.07 s and the airframe's yaw response); the 3-DOF plant,
+    whose turn is the model's, 0.
+    """
+    ramp = bank / bank_rate
+    t = np.arange(0.0, 4.0 * ramp + 20.0, Te)
+    phi = (np.clip(bank_rate * (t - 5.0), 0.0, bank)
+           - np.clip(bank_rate * (t - 10.0 - ramp), 0.0, 2.0 * bank)
+           + np.clip(bank_rate * (t - 15.0 - 3.0 * ramp), 0.0, bank))
+    plant.reset(np.array([0.0, 0.0, 150.0]), 0.0, airspeed)
+    psi = np.empty(t.size + 1)
+    psi[0] = plant.output()[2]
+    u = np.array([airspeed, 0.0])
+    for i, p in enumerate(phi):
+        u[1] = p
+        plant.step(u, Te)
+        psi[i + 1] = plant.output()[2]
+    rate = np.diff(np.unwrap(psi)) / Te            # over each step, under the command phi[i]
+    model = k * g * np.tan(phi) / airspeed
+    n_max = int(round(max_delay / Te))
+    skip = int(round(5.0 / Te))                    # the start, wings level
+    errs = [np.mean((rate[skip + s:] - model[skip:model.size - s]) ** 2) for s in range(n_max + 1)]
+    d = float(np.argmin(errs)) * Te
+    if not math.isfinite(errs[int(np.argmin(errs))]):
+        raise ScenarioError("controller.response_delay_s: the plant's turn could not be "
+                            "identified (non-finite heading); give a number instead of 'identify'")
+    return d

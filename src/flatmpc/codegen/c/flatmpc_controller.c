@@ -848,8 +848,27 @@ static int moved(const double a[2], const double b[2], double tol) {
     return fabs(a[0] - b[0]) > tol || fabs(a[1] - b[1]) > tol;
 }
 
+/* the state fmpc_response_delay ahead of x: the measured airspeed and bank held, turning at
+   k g tan(phi) / v_a, in the current wind wc (MPCController._lead) */
+static void lead(double x[3], const double y[6], const double wc[2]) {
+    double d = fmpc_response_delay, va = y[4], psi = x[2];
+    double r = fmpc_turn_k * fmpc_g * tan(y[5]) / va;
+    if (fabs(r * d) > 1e-9) {
+        double p1 = psi + r * d;
+        x[0] += va / r * (sin(p1) - sin(psi));
+        x[1] -= va / r * (cos(p1) - cos(psi));
+        x[2] = p1;
+    } else {
+        x[0] += va * d * cos(psi);
+        x[1] += va * d * sin(psi);
+    }
+    x[0] += d * wc[0];
+    x[1] += d * wc[1];
+}
+
 int fmpc_step(double t, const double y[6], double u[2]) {
-    double dt, w[2], gust[2], wm[2], up[2], tau, t_tau, x[3], dx0[3], lo0[2], hi0[2], upc[2];
+    double dt, w[2], gust[2], wm[2], up[2], tau, tau_plan, t_tau, x[3], dx0[3], lo0[2], hi0[2],
+        upc[2];
     int i, k, changed, P_changed, status, osqp_st;
     const int r_dyn = fmpc_r_dyn, r_box = fmpc_r_box, r_rate = fmpc_r_rate;
     if (!st.ready) return FMPC_NOT_INITIALISED;
@@ -879,10 +898,18 @@ int fmpc_step(double t, const double y[6], double u[2]) {
     /* 2. clock and the state shown to the QP */
     tau = clock_advance(y, dt);
     clock_shown(y, x);
+    tau_plan = tau;
+    if (fmpc_response_delay > 0.0) {   /* plan from the state as far ahead as the turn lags */
+        double wc[2];
+        wc[0] = w[0] + gust[0];
+        wc[1] = w[1] + gust[1];
+        lead(x, y, wc);
+        tau_plan = tau + fmpc_response_delay * timing_rate(tau);
+    }
     /* 3. the reference of the stages, at the wind-feasible rate */
-    t_tau = interp(tau, g_tau, tm_t, GN);
+    t_tau = interp(tau_plan, g_tau, tm_t, GN);
     for (k = 0; k <= N; ++k) {
-        double tk = k == 0 ? tau : interp(t_tau + fmpc_offsets[k], tm_t, g_tau, GN);
+        double tk = k == 0 ? tau_plan : interp(t_tau + fmpc_offsets[k], tm_t, g_tau, GN);
         sample(tk, timing_rate(tk), timing_slope(tk), w, xr[k], ur[k]);
     }
     for (k = 0; k < N; ++k) {
