@@ -95,9 +95,10 @@ def test_compiled_controller_equals_python_on_6dof_in_turbulence(case, tmp_path)
     res_c, m_c = run_case(sc, tr, "path",
                           controller_factory=lambda s, t: CompiledController(proj.path, t))
     assert m_py.path_error_rms_m > 1.0              # a real disturbance, not the nominal case
-    early = res_py.t < 40.0
+    n = min(res_py.steps, res_c.steps)           # the flights may end a step apart
+    early = res_py.t[:n] < 40.0
     assert early.sum() > 3000
-    assert np.max(np.abs(res_py.u[early] - res_c.u[early])) < 1e-6
+    assert np.max(np.abs(res_py.u[:n][early] - res_c.u[:n][early])) < 1e-6
     assert m_c.completed and m_py.completed
     assert m_c.path_error_rms_m == pytest.approx(m_py.path_error_rms_m, rel=0.02)
     assert m_c.max_waypoint_miss_m == pytest.approx(m_py.max_waypoint_miss_m, rel=0.05)
