@@ -79,6 +79,7 @@ def identified(scenario: Scenario, trajectory: Trajectory) -> Scenario:
                                nan_rate=0.0, outlier_rate=0.0)
     key = (sim.plant, lim, cs.Te, round(va, 3))
     changes: dict[str, float] = {}
+    plant: Plant | None = None         # one calm plant for both flights (each resets it)
     k = cs.turn_gain
     if k == "identify":
         k = _TURN_GAINS.get(key)
@@ -91,7 +92,8 @@ def identified(scenario: Scenario, trajectory: Trajectory) -> Scenario:
         dkey = (*key, gain)
         d = _DELAYS.get(dkey)
         if d is None:
-            plant = make_plant(scenario.with_(simulation=calm))
+            if plant is None:
+                plant = make_plant(scenario.with_(simulation=calm))
             d = _DELAYS[dkey] = identify_response_delay(plant, va, gain, Te=cs.Te,
                                                         bank=min(0.3, lim.bank),
                                                         bank_rate=lim.bank_rate)

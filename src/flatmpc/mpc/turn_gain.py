@@ -204,8 +204,8 @@ def identify_response_delay(plant: Plant, airspeed: float, k: float = 1.0, Te: f
     n_max = int(round(max_delay / Te))
     skip = int(round(5.0 / Te))                    # the start, wings level
     errs = [np.mean((rate[skip + s:] - model[skip:model.size - s]) ** 2) for s in range(n_max + 1)]
-    d = float(np.argmin(errs)) * Te
-    if not math.isfinite(errs[int(np.argmin(errs))]):
+    best = int(np.argmin(errs))
+    if not math.isfinite(errs[best]):
         raise ScenarioError("controller.response_delay_s: the plant's turn could not be "
                             "identified (non-finite heading); give a number instead of 'identify'")
-    return d
+    return best * Te
