@@ -10,11 +10,13 @@ table. The ring of starts is 50, 150 and 300 m outside the paper loop from its p
     python benchmarks/bench_robust.py [--jobs 2] [--modes path,tracking,l1]
         [--directions 0,90,180,270] [--seeds 0] [--headings 0,90,180,270]
         [--only all|6dof|3dof] [--speeds 0,4,8] [--gusts light,moderate]
-        [--offsets 50,150,300] [--bank-rate 0.04] [--set FIELD=VALUE ...] [--out FILE.json]
+        [--offsets 50,150,300] [--bank-rate 0.04] [--noise SX,SY,SPSI,SH,SVA,SPHI]
+        [--set FIELD=VALUE ...] [--out FILE.json]
 
 ``--set`` changes a field of the scenario's ``[controller]`` for every flight, e.g.
 ``--set tracking_retime=2`` (the value is read as a number, or as a tuple of numbers
-with commas: ``--set Q=10,300,0.1``).
+with commas: ``--set Q=10,300,0.1``). ``--noise`` adds measurement noise to the 6-DOF
+flights (their class is then named "..., noise").
 
 Besides the modes of ``flatmpc simulate``, ``--modes`` takes ``speed-gradient``: the
 ``speed`` mode with its one-QP α step (``PathSettings(alpha_search="gradient")``).
@@ -53,7 +55,7 @@ def _fly(case: dict) -> dict:
     with threadpool_limits(1):
         sc = load_scenario("paper")
         sim = dataclasses.replace(sc.simulation, plant=case["plant"], gusts=case["gusts"],
-                                  seed=case["seed"],
+                                  seed=case["seed"], noise_std=case.get("noise"),
                                   wind=Wind.from_meteo(case["wind"], math.radians(case["from"])))
         sc = sc.with_(simulation=sim)
         if case.get("controller"):                 # a variant of the controller's settings
@@ -160,6 +162,9 @@ def main() -> None:
                     help="bank-rate limit [rad/s] for the planner, the MPC and L1 (default: the "
                          "scenario's, the chapter's 0.04)")
     ap.add_argument("--offsets", default="50,150,300", help="3-DOF distances of the starts [m]")
+    ap.add_argument("--noise", default=None, metavar="SX,SY,SPSI,SH,SVA,SPHI",
+                    help="6-DOF measurement noise standard deviations (m, rad, m/s), as "
+                         "`flatmpc simulate --noise` (default: none)")
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="a controller field for every flight (repeatable)")
     a = ap.parse_args()
@@ -173,6 +178,14 @@ def main() -> None:
         except ValueError:
             ap.error(f"--set {key}: expected a number or numbers with commas, got {val!r}")
         controller[key] = nums[0] if len(nums) == 1 else nums
+    noise = None
+    if a.noise is not None:
+        try:
+            noise = tuple(float(v) for v in a.noise.split(","))
+        except ValueError:
+            ap.error(f"--noise: expected 6 numbers with commas, got {a.noise!r}")
+        if len(noise) != 6:
+            ap.error(f"--noise: expected 6 numbers with commas, got {a.noise!r}")
     modes = a.modes.split(",")
     dirs = [float(v) for v in a.directions.split(",")]
     seeds = [int(v) for v in a.seeds.split(",")]
@@ -182,10 +195,11 @@ def main() -> None:
             for d in (dirs if speed else [0.0]):
                 for seed in seeds:
                     for mode in modes:
-                        cases.append({"class": f"6dof, {speed:g} m/s, {gusts}", "plant": "6dof",
+                        cls = f"6dof, {speed:g} m/s, {gusts}" + (", noise" if noise else "")
+                        cases.append({"class": cls, "plant": "6dof",
                                       "gusts": gusts, "seed": seed, "wind": speed, "from": d,
                                       "mode": mode, "bank_rate": a.bank_rate,
-                                      "controller": controller})
+                                      "noise": noise, "controller": controller})
     for off in ((float(v) for v in a.offsets.split(",")) if a.only != "6dof" else ()):
         for hd in (float(v) for v in a.headings.split(",")):
             for mode in modes:

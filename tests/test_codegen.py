@@ -161,8 +161,15 @@ def test_cli_simulate_with_controller(projects, capsys):
     # made for the 3-DOF plant (k = 1, no delay), flown on the 6-DOF one: both are named
     assert main(["simulate", "paper", "--plant", "6dof", "--controller", str(d), "--json"]) == 0
     err = capsys.readouterr().err
-    assert "turn gain 1, the 6dof plant's is 0.943" in err
-    assert "response delay 0, the 6dof plant's is 0.2" in err
+    assert "turn gain 1; for this flight's plant it is 0.943" in err
+    assert "response delay 0; for this flight's plant and sensors it is 0.2" in err
+    assert "gust filter" not in err
+    # made without sensor noise, flown with 5 cm of it: the gust filter is named
+    assert main(["simulate", "paper", "--noise", "0.05,0.05,0.001,0.05,0.02,0.0005",
+                 "--controller", str(d), "--json"]) == 0
+    err = capsys.readouterr().err
+    assert re.search(r"gust filter 0.05; for this flight's sensors it is 0\.09[5-9]", err), err
+    assert "turn gain" not in err
 
 
 def test_generate_refuses_what_it_cannot_export(case, tmp_path):

@@ -486,6 +486,74 @@ def _drift_measurements(wind_of_t, n=3000, dt=0.01, noise=0.0, seed=0):
     return ys
 
 
+def test_gust_observer_stays_stable_when_stepped_slowly():
+    """A 0.05 s observer stepped every 0.25 s (a controller called at 4 Hz): it diverged
+    (overflow after a few hundred steps) before ``ω Te`` was capped; now it converges to
+    the steady wind."""
+    mean = np.array([1.0, -3.0])
+    ys = _drift_measurements(lambda t: mean, n=400, dt=0.25)
+    est = WindEstimator(30.0, 0.05)
+    est.reset(ys[0], np.zeros(2))          # starts 3.2 m/s off
+    for y in ys[1:]:
+        est.update(y, 0.25)
+    assert np.all(np.isfinite(est.current))
+    np.testing.assert_allclose(est.current, mean, atol=1e-6)
+
+
+def test_kalman_gust_time_constant_is_the_best_observer_of_a_random_walk_wind():
+    """A wind that is a random walk of Dryden moderate's intensity (``q = 2σ²V/L``),
+    positions with 5 cm of noise: the observer at the Kalman time constant estimates the
+    current wind better than at half or twice it; without noise it is the floor."""
+    from flatmpc.wind_estimator import MIN_GUST_TIME_CONSTANT, kalman_gust_time_constant
+
+    dt, n, sp = 0.01, 20000, 0.05
+    sigma, L, V = 2.12, 200.0, 20.0
+    tau = kalman_gust_time_constant(sp, dt, sigma, L, V)
+    assert tau == pytest.approx((sp * sp * dt / (2 * sigma**2 * V / L)) ** 0.25)
+    assert MIN_GUST_TIME_CONSTANT < tau < 0.1
+    assert kalman_gust_time_constant(0.0, dt, sigma, L, V) == MIN_GUST_TIME_CONSTANT
+    rng = np.random.default_rng(3)
+    q = 2 * sigma**2 * V / L
+    w = np.cumsum(np.sqrt(q * dt) * rng.standard_normal((n, 2)), axis=0)
+    ys = _drift_measurements(lambda t: w[int(round(t / dt))], n=n, dt=dt, noise=sp, seed=4)
+    err = {}
+    for f in (0.5, 1.0, 2.0):
+        est = WindEstimator(30.0, f * tau)
+        est.reset(ys[0], w[0])
+        e = []
+        for k, y in enumerate(ys[1:], start=1):
+            est.update(y, dt)
+            e.append(est.current - w[k - 1])     # the wind that moved the vehicle to y
+        err[f] = float(np.sqrt(np.mean(np.square(e[1000:]))))
+    assert err[1.0] < err[0.5] and err[1.0] < err[2.0], err
+    for bad in (-0.1, float("nan")):
+        with pytest.raises(ScenarioError, match="position_noise_m"):
+            kalman_gust_time_constant(bad, dt, sigma, L, V)
+
+
+def test_gust_filter_auto_is_resolved_from_the_position_noise(paper_scenario, paper_trajectory):
+    """``gust_filter_s = "auto"``: the floor without noise, the Kalman value with it;
+    a number is kept, and anything else is named."""
+    import dataclasses as dc
+
+    from flatmpc.runner import identified
+    from flatmpc.wind_estimator import MIN_GUST_TIME_CONSTANT
+
+    assert paper_scenario.controller.gust_filter_s == "auto"
+    sc = identified(paper_scenario, paper_trajectory)
+    assert sc.controller.gust_filter_s == MIN_GUST_TIME_CONSTANT
+    noisy = paper_scenario.with_(simulation=dc.replace(
+        paper_scenario.simulation, noise_std=(0.05, 0.05, 1e-3, 0.05, 0.02, 5e-4)))
+    g = identified(noisy, paper_trajectory).controller.gust_filter_s
+    assert 0.09 < g < 0.11
+    fixed = dc.replace(paper_scenario.controller, gust_filter_s=0.2)
+    assert identified(paper_scenario.with_(controller=fixed),
+                      paper_trajectory).controller.gust_filter_s == 0.2
+    for bad in ("fast", 0.0, -1.0):
+        with pytest.raises(ScenarioError, match="controller.gust_filter_s"):
+            dc.replace(paper_scenario.controller, gust_filter_s=bad)
+
+
 def test_wind_estimator_separates_a_gust_from_the_mean():
     """Mean 4 m/s from the north, a 2 m/s gust from the east from 10 to 13 s: the current
     wind takes the gust within a second and drops it as fast, the 30 s mean barely moves;

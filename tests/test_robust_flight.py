@@ -151,27 +151,67 @@ def test_6dof_turn_gain_is_identified_and_shrinks_the_calm_floor(paper_scenario,
 
 
 @pytest.mark.slow
-def test_response_delay_is_identified_and_its_lead_holds_moderate_turbulence(paper_scenario,
-                                                                            paper_trajectory):
+def test_response_delay_is_identified_and_led(paper_scenario, paper_trajectory):
     """The Aerosonde's turn answers its bank command 0.2 s late (the roll loop and the
     airframe's yaw response); the runner identifies it (0 for the 3-DOF plant) and the QP
-    plans from the state that far ahead. 6-DOF, 4 m/s from the north-east, moderate
-    turbulence, seed 0: 4.66 m rms without the lead, 1.20 m with it."""
+    plans from the state that far ahead. 6-DOF in calm air: 0.120 m rms without the lead,
+    0.064 m with it. In moderate turbulence (4 m/s from the north-east, seed 0) the lead
+    took the flight from 4.66 to 1.20 m with the gust settings before 2026-12-19; with the
+    Kalman gust filter held over 20 s it flies 1.09 m with or without it, and stays under
+    half of L1's."""
     from flatmpc.runner import identified
 
-    sc = _with_sim(paper_scenario, plant="6dof", wind="4@45", gusts="moderate", seed=0)
+    sc = _with_sim(paper_scenario, plant="6dof")
     d6 = identified(sc, paper_trajectory).controller.response_delay_s
     d3 = identified(_with_sim(paper_scenario, plant="3dof"), paper_trajectory).controller
     assert d6 == pytest.approx(0.2) and d3.response_delay_s == 0.0
     _, m = run_case(sc, paper_trajectory, "path")
     _, m0 = run_case(sc.with_(controller=dataclasses.replace(sc.controller, response_delay_s=0.0)),
                      paper_trajectory, "path")
+    assert m.completed
+    assert m.path_error_rms_m < 0.65 * m0.path_error_rms_m, (m.path_error_rms_m, m0.path_error_rms_m)
+    gusty = _with_sim(paper_scenario, plant="6dof", wind="4@45", gusts="moderate", seed=0)
+    _, mg = run_case(gusty, paper_trajectory, "path")
+    _, m_l1 = run_case(gusty, paper_trajectory, "l1")
+    assert mg.completed
+    assert mg.path_error_rms_m < 0.5 * m_l1.path_error_rms_m, (mg.path_error_rms_m,
+                                                                m_l1.path_error_rms_m)
+    assert mg.rate_violation_max == 0.0 and mg.input_violation_max == 0.0
+
+
+@pytest.mark.slow
+def test_fast_gust_held_over_the_horizon_holds_calm_moderate_turbulence(paper_scenario,
+                                                                        paper_trajectory):
+    """The hardest class of the campaign, 6-DOF in calm air with moderate turbulence,
+    seed 0: with the gust filter of 0.1 s decaying over 6 s (the defaults before
+    2026-12-19) ``path`` flew 3.18 m rms; with the Kalman filter (0.05 s without noise)
+    held over 20 s it flies 2.29 m, L1 4.33 m."""
+    sc = _with_sim(paper_scenario, plant="6dof", gusts="moderate", seed=0)
+    old = sc.with_(controller=dataclasses.replace(sc.controller, gust_filter_s=0.1,
+                                                  gust_decay_s=6.0))
+    _, m = run_case(sc, paper_trajectory, "path")
+    _, m_old = run_case(old, paper_trajectory, "path")
     _, m_l1 = run_case(sc, paper_trajectory, "l1")
     assert m.completed
-    assert m.path_error_rms_m < 0.5 * m0.path_error_rms_m, (m.path_error_rms_m, m0.path_error_rms_m)
-    assert m.path_error_rms_m < 0.5 * m_l1.path_error_rms_m, (m.path_error_rms_m,
+    assert m.path_error_rms_m < 0.8 * m_old.path_error_rms_m, (m.path_error_rms_m,
+                                                               m_old.path_error_rms_m)
+    assert m.path_error_rms_m < 0.6 * m_l1.path_error_rms_m, (m.path_error_rms_m,
                                                                m_l1.path_error_rms_m)
-    assert m.rate_violation_max == 0.0 and m.input_violation_max == 0.0
+
+
+def test_measurement_delay_is_part_of_the_identified_lead(paper_scenario, paper_trajectory):
+    """A measurement ``delay_steps`` control periods old is led as well: on the 3-DOF plant
+    (no turn delay) with a 3-step delay the lead is 0.03 s, and the ``path`` flight's
+    error falls from 0.0194 to 0.0086 m rms (measured 2026-12-19)."""
+    from flatmpc.runner import identified
+
+    sc = _with_sim(paper_scenario, delay_steps=3)
+    assert identified(sc, paper_trajectory).controller.response_delay_s == pytest.approx(0.03)
+    _, m = run_case(sc, paper_trajectory, "path")
+    _, m0 = run_case(sc.with_(controller=dataclasses.replace(sc.controller, response_delay_s=0.0)),
+                     paper_trajectory, "path")
+    assert m.completed and m0.completed
+    assert m.path_error_rms_m < 0.6 * m0.path_error_rms_m, (m.path_error_rms_m, m0.path_error_rms_m)
 
 
 def test_lead_is_the_constant_turn_in_the_current_wind(paper_scenario, paper_trajectory):

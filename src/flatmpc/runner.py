@@ -56,18 +56,42 @@ _TURN_GAINS: dict[tuple[Any, ...], float] = {}
 _DELAYS: dict[tuple[Any, ...], float] = {}
 
 
+def design_gust_time_constant(scenario: Scenario, trajectory: Trajectory, airspeed: float) -> float:
+    """``controller.gust_filter_s = "auto"`` of a scenario: the Kalman time constant
+    (:func:`~flatmpc.wind_estimator.kalman_gust_time_constant`) for its horizontal
+    position noise (``simulation.noise_std``, the larger of north and east; 0 without)
+    and Dryden *light* turbulence in the reference's altitude band, flown at
+    ``airspeed``: 0.05 s without noise, 0.098 s with 5 cm. Light, not the envelope's
+    moderate, because the controller holds the gust over its horizon and so wants a
+    smoother estimate than the best one: in moderate turbulence with 5 cm of position
+    noise (6-DOF, calm air, 10 seeds) the light value flew 3.51 m median where the
+    moderate one (0.069 s) flew 4.60 m and 0.15 s flew 3.90 m (README, "Robust
+    flight")."""
+    from .turbulence import DRYDEN_TABLE, altitude_band_for
+    from .wind_estimator import kalman_gust_time_constant
+
+    noise = scenario.simulation.noise_std
+    sp = 0.0 if noise is None else float(max(noise[0], noise[1]))
+    cond = DRYDEN_TABLE[(altitude_band_for(trajectory.altitude), "light")]
+    return kalman_gust_time_constant(sp, scenario.controller.Te, cond.sigma_v, cond.L_v, airspeed)
+
+
 def identified(scenario: Scenario, trajectory: Trajectory) -> Scenario:
-    """``scenario`` with ``controller.turn_gain = "identify"`` and ``controller.
-    response_delay_s = "identify"`` resolved on its plant under the inner loops, in calm
-    air at the reference's initial airspeed: the turn-rate gain
+    """``scenario`` with ``controller.gust_filter_s = "auto"`` resolved
+    (:func:`design_gust_time_constant`), and ``controller.turn_gain = "identify"`` and
+    ``controller.response_delay_s = "identify"`` resolved on its plant under the inner
+    loops, in calm air at the reference's initial airspeed: the turn-rate gain
     (:func:`~flatmpc.mpc.turn_gain.identify_turn_gain`, to three decimals; 1 for the 3-DOF
     plant), then the delay of the turn behind the bank command
     (:func:`~flatmpc.mpc.turn_gain.identify_response_delay`, with that gain; 0 for the
-    3-DOF plant). Other scenarios are returned as they are."""
+    3-DOF plant) plus the simulated measurement delay (``simulation.delay_steps`` control
+    periods): the lead then predicts the state from the old measurement to the time the
+    vehicle answers the command. Other scenarios are returned as they are."""
     import dataclasses
 
     cs = scenario.controller
-    if cs.turn_gain != "identify" and cs.response_delay_s != "identify":
+    if (cs.turn_gain != "identify" and cs.response_delay_s != "identify"
+            and cs.gust_filter_s != "auto"):
         return scenario
     from .mpc.turn_gain import identify_response_delay, identify_turn_gain
     from .wind import Wind
@@ -97,7 +121,9 @@ def identified(scenario: Scenario, trajectory: Trajectory) -> Scenario:
             d = _DELAYS[dkey] = identify_response_delay(plant, va, gain, Te=cs.Te,
                                                         bank=min(0.3, lim.bank),
                                                         bank_rate=lim.bank_rate)
-        changes["response_delay_s"] = d
+        changes["response_delay_s"] = d + sim.delay_steps * cs.Te
+    if cs.gust_filter_s == "auto":
+        changes["gust_filter_s"] = design_gust_time_constant(scenario, trajectory, va)
     return scenario.with_(controller=dataclasses.replace(cs, **changes))
 
 

@@ -242,14 +242,23 @@ class ControllerSettings:
         turbulence (Dryden ``L/V`` ≈ 8 s at 150 m), so that gusts do not drive the
         wind-aware reference; the estimate still starts as the running mean of the raw
         estimates, exact from the first step under a steady wind.
-    gust_filter_s : float
+    gust_filter_s : "auto" or float
         Time constant of the estimator's *current* wind (mean plus gust) [s], > 0: short,
-        so that the prediction model sees the drift the vehicle has now.
+        so that the prediction model sees the drift the vehicle has now. ``"auto"``
+        (default): the steady-state Kalman filter of the position with the wind as a
+        random walk driven by Dryden light turbulence at the reference's altitude and
+        airspeed, against the scenario's position noise (``simulation.noise_std``),
+        resolved by the runner (:func:`~flatmpc.runner.design_gust_time_constant`): 0.05 s
+        without noise, 0.098 s with 5 cm; a controller built directly, without the
+        runner, takes 0.05 s.
     gust_decay_s : float
         The prediction model's wind at stage ``k`` (starting ``t_k`` after now) is
         ``w_mean + (w_current − w_mean) e^{−t_k / gust_decay_s}``: the gust measured now,
-        decaying over the horizon like Dryden turbulence (correlation time ``L/V`` ≈ 8 s at
-        150 m). 0: the model uses the mean wind only.
+        decaying over the horizon. 0: the model uses the mean wind only. Default 20 s,
+        longer than Dryden's correlation time (``L/V`` ≈ 8 s at 150 m): the observer's gust
+        also carries the vehicle's own departure from the model (its sideslip), which
+        persists; on the 6-DOF plant in moderate turbulence 20 s flew 2.32 m median where
+        6 s flew 2.98 m (README, "Robust flight").
     turn_gain : "identify", "estimate" or float
         The vehicle's turn-rate gain ``k`` in ``Ψ̇ = k g tan Φ / v_a``
         (:mod:`flatmpc.mpc.turn_gain`); the QP's bank is mapped to the command
@@ -307,8 +316,8 @@ class ControllerSettings:
     retime_threshold: float = 0.0
     tracking_retime: float = 2.0
     wind_filter_s: float = 30.0
-    gust_filter_s: float = 0.1
-    gust_decay_s: float = 6.0
+    gust_filter_s: str | float = "auto"
+    gust_decay_s: float = 20.0
     turn_gain: str | float = "identify"
     response_delay_s: str | float = "identify"
     wind_tol: float = 0.5
@@ -377,7 +386,12 @@ class ControllerSettings:
                                 f"never), got {trt!r}")
         object.__setattr__(self, "tracking_retime", float(trt))
         _num("controller.wind_filter_s", self.wind_filter_s, lo=0.0, lo_open=True)
-        _num("controller.gust_filter_s", self.gust_filter_s, lo=0.0, lo_open=True)
+        if self.gust_filter_s != "auto":
+            if isinstance(self.gust_filter_s, str):
+                raise ScenarioError(f"controller.gust_filter_s: expected 'auto' or a time "
+                                    f"constant > 0 s, got {self.gust_filter_s!r}")
+            _num("controller.gust_filter_s", self.gust_filter_s, lo=0.0, lo_open=True)
+            object.__setattr__(self, "gust_filter_s", float(self.gust_filter_s))
         _num("controller.gust_decay_s", self.gust_decay_s, lo=0.0)
         _num("controller.wind_tol", self.wind_tol, lo=0.0)
         _int("controller.osqp_check_termination", self.osqp_check_termination, lo=1)

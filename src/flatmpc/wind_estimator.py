@@ -14,7 +14,57 @@ import numpy as np
 from .errors import ScenarioError
 from .linearize import WIND_DIM
 
-__all__ = ["WindEstimator"]
+__all__ = ["MIN_GUST_TIME_CONSTANT", "WindEstimator", "kalman_gust_time_constant"]
+
+#: Shortest time constant of the current wind [s]: the observer's gust also takes in the
+#: vehicle's own departures from the model (sideslip, the roll response), and on the
+#: 6-DOF plant in moderate turbulence without position noise 0.03 s flew no better than
+#: 0.05 s (README, "Robust flight").
+MIN_GUST_TIME_CONSTANT = 0.05
+
+
+def kalman_gust_time_constant(position_noise_m: float, Te: float, sigma: float,
+                              scale_length: float, airspeed: float) -> float:
+    """Time constant ``1/ω`` [s] of the current-wind observer as the steady-state Kalman
+    filter of the position with the wind as a random walk.
+
+    For ``ṗ = v_air + w``, ``ẇ`` white of intensity ``q`` and the position measured every
+    ``Te`` with noise of standard deviation ``σ_p`` (intensity ``r = σ_p² Te``), the
+    steady-state (Kalman–Bucy) filter is :class:`WindEstimator`'s α-β observer with
+    ``ω = (q/r)^(1/4)`` and damping ``1/√2``. ``q = 2 σ² V / L`` is the white-noise
+    intensity that drives first-order Dryden turbulence of intensity ``σ`` and scale
+    ``L`` flown at ``V``. Without position noise the result is
+    :data:`MIN_GUST_TIME_CONSTANT`, and it is never below it.
+
+    Parameters
+    ----------
+    position_noise_m : float
+        Standard deviation of the measured horizontal position [m], >= 0.
+    Te : float
+        Measurement period [s], > 0.
+    sigma, scale_length : float
+        Design turbulence: gust intensity [m/s] and scale length [m], > 0.
+    airspeed : float
+        Airspeed the turbulence is flown at [m/s], > 0.
+
+    Examples
+    --------
+    >>> round(kalman_gust_time_constant(0.05, 0.01, 2.12, 200.0, 24.0), 3)
+    0.069
+    >>> kalman_gust_time_constant(0.0, 0.01, 2.12, 200.0, 24.0)
+    0.05
+    """
+    for name, v, lo in (("position_noise_m", position_noise_m, 0.0), ("Te", Te, None),
+                        ("sigma", sigma, None), ("scale_length", scale_length, None),
+                        ("airspeed", airspeed, None)):
+        if not math.isfinite(v) or (v < 0.0 if lo is not None else v <= 0.0):
+            raise ScenarioError(f"{name}: expected a finite number {'>=' if lo is not None else '>'} 0, "
+                                f"got {v!r}")
+    if position_noise_m == 0.0:
+        return MIN_GUST_TIME_CONSTANT
+    q = 2.0 * sigma * sigma * airspeed / scale_length
+    r = position_noise_m * position_noise_m * Te
+    return max(MIN_GUST_TIME_CONSTANT, (r / q) ** 0.25)
 
 
 
@@ -69,6 +119,11 @@ class WindEstimator:
 
     #: Shortest time between two measurements that is differenced [s].
     MIN_DT = 1e-6
+    #: Largest ``ω Te`` of the α-β observer: the discrete filter is stable for gains
+    #: ``α < 2``, ``β < 4 − 2α``; at 0.7 they are 0.98 and 0.49, so measurements far apart
+    #: against the time constant (a 0.05 s filter stepped every 0.25 s) cannot make it
+    #: diverge. At ``Te = 0.01`` s it binds only below 0.0143 s.
+    MAX_OMEGA_DT = 0.7
 
     def __init__(self, time_constant: float, gust_time_constant: float | None = None) -> None:
         for name, v in (("time_constant", time_constant), ("gust_time_constant", gust_time_constant)):
@@ -151,7 +206,7 @@ class WindEstimator:
             self._p = [yl[0], yl[1]]
             return
         w = self.current
-        om = dt / self.gust_time_constant          # ω Te
+        om = min(dt / self.gust_time_constant, self.MAX_OMEGA_DT)      # ω Te
         ka, kb = min(1.0, 1.4 * om), om * om / dt
         px = p[0] + dt * (w[0] + vx)
         py = p[1] + dt * (w[1] + vy)

@@ -300,6 +300,7 @@ def generate(scenario: Scenario, trajectory: Trajectory, mode: str, out: str | P
                 "tf": trajectory.tf, "horizon": N, "stage_dts": [float(v) for v in h],
                 "n_lin": table.n_lin, "turn_gain": turn_k,
                 "response_delay_s": float(ctrl.response_delay),
+                "gust_filter_s": float(ctrl._estimator.gust_time_constant or 0.0),
                 "osqp_check_termination": int(mpc._settings["check_termination"]), "qp": {"variables": mpc.n_var,
                                                                  "constraints": mpc.n_con},
                 "grid": {"reference_step_s": sampler.h, "points": n_grid},

@@ -158,12 +158,15 @@ def run(args: argparse.Namespace) -> int:
         from ..runner import identified
 
         ident = identified(sc, traj).controller
-        for key, name in (("turn_gain", "turn gain"), ("response_delay_s", "response delay")):
+        for key, name, of in (("turn_gain", "turn gain", "plant"),
+                              ("response_delay_s", "response delay", "plant and sensors"),
+                              ("gust_filter_s", "gust filter", "sensors")):
             v, made = getattr(ident, key), probe.get(key)
             if isinstance(v, float) and made is not None and abs(v - float(made)) > 1e-9:
                 print(f"flatmpc simulate: warning: {args.controller} was generated with the "
-                      f"{name} {float(made):g}, the {sc.simulation.plant} plant's is {v:g} "
-                      f"(generate it with --plant {sc.simulation.plant})", file=sys.stderr)
+                      f"{name} {float(made):g}; for this flight's {of} it is {v:.3g} "
+                      f"(generate it for the {sc.simulation.plant} plant and these "
+                      f"sensors)", file=sys.stderr)
     res, met = run_case(sc, traj, args.mode, start, heading, controller_factory=factory)
     summary = {"scenario": sc.name, "mode": args.mode, "plant": sc.simulation.plant,
                "wind": sc.simulation.wind.label(), **met.to_dict()}

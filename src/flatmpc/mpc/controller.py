@@ -34,7 +34,7 @@ from ..linearize import WIND_DIM
 from ..scenario import ControllerSettings
 from ..trajectory import Trajectory
 from ..wind import Wind
-from ..wind_estimator import WindEstimator
+from ..wind_estimator import MIN_GUST_TIME_CONSTANT, WindEstimator
 from .clock import Clock
 from .horizon import Horizon, Models, Problem
 from .plans import PlanStrategy
@@ -144,8 +144,9 @@ class MPCController(Controller):
         self.horizons: dict[int, Horizon] = {self.N: Horizon(self.problem, self.models, self.N)}
         self.clock: Clock = clock(self)
         self._known_wind = None if wind is None else wind.vector
+        gf = s.gust_filter_s          # "auto" is resolved by the runner; unresolved: no noise
         self._estimator = WindEstimator(s.wind_filter_s if wind_filter_s is None else wind_filter_s,
-                                        s.gust_filter_s)
+                                        MIN_GUST_TIME_CONSTANT if gf == "auto" else float(gf))
         self._zero_w = np.zeros(WIND_DIM)
         tg = s.turn_gain            # "identify" is resolved by the runner; unresolved: 1
         self.turn = TurnGain(float(sys_.g), None if tg == "estimate"
