@@ -529,6 +529,8 @@ def test_kalman_gust_time_constant_is_the_best_observer_of_a_random_walk_wind():
     for bad in (-0.1, float("nan")):
         with pytest.raises(ScenarioError, match="position_noise_m"):
             kalman_gust_time_constant(bad, dt, sigma, L, V)
+    with pytest.raises(ScenarioError, match="scale_length: expected a finite number > 0"):
+        kalman_gust_time_constant(sp, dt, sigma, 0.0, V)
 
 
 def test_gust_filter_auto_is_resolved_from_the_position_noise(paper_scenario, paper_trajectory):

@@ -54,12 +54,13 @@ def kalman_gust_time_constant(position_noise_m: float, Te: float, sigma: float,
     >>> kalman_gust_time_constant(0.0, 0.01, 2.12, 200.0, 24.0)
     0.05
     """
-    for name, v, lo in (("position_noise_m", position_noise_m, 0.0), ("Te", Te, None),
-                        ("sigma", sigma, None), ("scale_length", scale_length, None),
-                        ("airspeed", airspeed, None)):
-        if not math.isfinite(v) or (v < 0.0 if lo is not None else v <= 0.0):
-            raise ScenarioError(f"{name}: expected a finite number {'>=' if lo is not None else '>'} 0, "
-                                f"got {v!r}")
+    if not math.isfinite(position_noise_m) or position_noise_m < 0.0:
+        raise ScenarioError(f"position_noise_m: expected a finite number >= 0, "
+                            f"got {position_noise_m!r}")
+    for name, v in (("Te", Te), ("sigma", sigma), ("scale_length", scale_length),
+                    ("airspeed", airspeed)):
+        if not math.isfinite(v) or v <= 0.0:
+            raise ScenarioError(f"{name}: expected a finite number > 0, got {v!r}")
     if position_noise_m == 0.0:
         return MIN_GUST_TIME_CONSTANT
     q = 2.0 * sigma * sigma * airspeed / scale_length
