@@ -179,13 +179,16 @@ def main() -> None:
             ap.error(f"--set {key}: expected a number or numbers with commas, got {val!r}")
         controller[key] = nums[0] if len(nums) == 1 else nums
     noise = None
-    if a.noise is not None:
+    if a.noise is not None:                # parsed as `flatmpc simulate --noise`, checked
+        from flatmpc.commands.simulate import parse_noise   # by the simulation settings
+        from flatmpc.errors import ScenarioError
+        from flatmpc.scenario import load_scenario
+
         try:
-            noise = tuple(float(v) for v in a.noise.split(","))
-        except ValueError:
-            ap.error(f"--noise: expected 6 numbers with commas, got {a.noise!r}")
-        if len(noise) != 6:
-            ap.error(f"--noise: expected 6 numbers with commas, got {a.noise!r}")
+            noise = parse_noise(a.noise)
+            dataclasses.replace(load_scenario("paper").simulation, noise_std=noise)
+        except ScenarioError as e:
+            ap.error(str(e))
     modes = a.modes.split(",")
     dirs = [float(v) for v in a.directions.split(",")]
     seeds = [int(v) for v in a.seeds.split(",")]

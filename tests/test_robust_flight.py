@@ -30,6 +30,16 @@ def _with_sim(sc, **sim):
     return sc.with_(simulation=dataclasses.replace(sc.simulation, **sim))
 
 
+def _with_controller(sc, **fields):
+    return sc.with_(controller=dataclasses.replace(sc.controller, **fields))
+
+
+def _assert_rms_below(m, factor, ref):
+    """``m``'s path error rms is below ``factor`` times ``ref``'s (both in the message)."""
+    assert m.path_error_rms_m < factor * ref.path_error_rms_m, (m.path_error_rms_m,
+                                                                 ref.path_error_rms_m)
+
+
 def test_start_two_metres_off_flies_along_the_path(paper_scenario, paper_trajectory):
     """From (1, 2) tracking used to point back at the reference start, turn around and
     miss the waypoints by 537 m (not completed); the default heading is now the path's at
@@ -60,8 +70,7 @@ def test_tracking_retimes_from_a_start_facing_away(paper_scenario, paper_traject
     late = np.asarray(m.waypoint_miss_m)[wt > 60.0]
     assert late.size >= 4 and late.max() < CAPTURE_MISS_M
     # the pure time-based tracking (the chapter's) never re-times
-    literal = paper_scenario.with_(controller=dataclasses.replace(
-        paper_scenario.controller, tracking_retime=math.inf))
+    literal = _with_controller(paper_scenario, tracking_retime=math.inf)
     _, m_lit = run_case(literal, paper_trajectory, "tracking", start, heading)
     assert m_lit.retimings == 0
 
@@ -77,8 +86,7 @@ def test_tracking_in_light_turbulence_holds_half_of_l1s_error(paper_scenario, pa
     _, m = run_case(sc, paper_trajectory, "tracking")
     _, m_l1 = run_case(sc, paper_trajectory, "l1")
     assert m.completed
-    assert m.path_error_rms_m < 0.5 * m_l1.path_error_rms_m, (m.path_error_rms_m,
-                                                               m_l1.path_error_rms_m)
+    _assert_rms_below(m, 0.5, m_l1)
     assert 0 < m.retimings < 0.05 * m.steps
 
 
@@ -109,8 +117,7 @@ def test_moderate_turbulence_8_mps_path_mode_beats_l1(paper_scenario, paper_traj
     _, m = run_case(sc, paper_trajectory, "path")
     _, m_l1 = run_case(sc, paper_trajectory, "l1")
     assert m.completed
-    assert m.path_error_rms_m < 0.25 * m_l1.path_error_rms_m, (m.path_error_rms_m,
-                                                                m_l1.path_error_rms_m)
+    _assert_rms_below(m, 0.25, m_l1)
     assert m.input_violation_max == 0.0 and m.rate_violation_max == 0.0
 
 
@@ -144,9 +151,8 @@ def test_6dof_turn_gain_is_identified_and_shrinks_the_calm_floor(paper_scenario,
     k3 = identified(_with_sim(paper_scenario, plant="3dof"), paper_trajectory).controller.turn_gain
     assert 0.9 < k6 < 0.97 and k3 == 1.0
     _, m = run_case(sc, paper_trajectory, "path")
-    _, m1 = run_case(sc.with_(controller=dataclasses.replace(sc.controller, turn_gain=1.0)),
-                     paper_trajectory, "path")
-    assert m.path_error_rms_m < 0.6 * m1.path_error_rms_m, (m.path_error_rms_m, m1.path_error_rms_m)
+    _, m1 = run_case(_with_controller(sc, turn_gain=1.0), paper_trajectory, "path")
+    _assert_rms_below(m, 0.6, m1)
     assert m.rate_violation_max == 0.0 and m.input_violation_max == 0.0
 
 
@@ -166,16 +172,14 @@ def test_response_delay_is_identified_and_led(paper_scenario, paper_trajectory):
     d3 = identified(_with_sim(paper_scenario, plant="3dof"), paper_trajectory).controller
     assert d6 == pytest.approx(0.2) and d3.response_delay_s == 0.0
     _, m = run_case(sc, paper_trajectory, "path")
-    _, m0 = run_case(sc.with_(controller=dataclasses.replace(sc.controller, response_delay_s=0.0)),
-                     paper_trajectory, "path")
+    _, m0 = run_case(_with_controller(sc, response_delay_s=0.0), paper_trajectory, "path")
     assert m.completed
-    assert m.path_error_rms_m < 0.65 * m0.path_error_rms_m, (m.path_error_rms_m, m0.path_error_rms_m)
+    _assert_rms_below(m, 0.65, m0)
     gusty = _with_sim(paper_scenario, plant="6dof", wind="4@45", gusts="moderate", seed=0)
     _, mg = run_case(gusty, paper_trajectory, "path")
     _, m_l1 = run_case(gusty, paper_trajectory, "l1")
     assert mg.completed
-    assert mg.path_error_rms_m < 0.5 * m_l1.path_error_rms_m, (mg.path_error_rms_m,
-                                                                m_l1.path_error_rms_m)
+    _assert_rms_below(mg, 0.5, m_l1)
     assert mg.rate_violation_max == 0.0 and mg.input_violation_max == 0.0
 
 
@@ -187,16 +191,13 @@ def test_fast_gust_held_over_the_horizon_holds_calm_moderate_turbulence(paper_sc
     2026-12-19) ``path`` flew 3.18 m rms; with the Kalman filter (0.05 s without noise)
     held over 20 s it flies 2.29 m, L1 4.33 m."""
     sc = _with_sim(paper_scenario, plant="6dof", gusts="moderate", seed=0)
-    old = sc.with_(controller=dataclasses.replace(sc.controller, gust_filter_s=0.1,
-                                                  gust_decay_s=6.0))
+    old = _with_controller(sc, gust_filter_s=0.1, gust_decay_s=6.0)
     _, m = run_case(sc, paper_trajectory, "path")
     _, m_old = run_case(old, paper_trajectory, "path")
     _, m_l1 = run_case(sc, paper_trajectory, "l1")
     assert m.completed
-    assert m.path_error_rms_m < 0.8 * m_old.path_error_rms_m, (m.path_error_rms_m,
-                                                               m_old.path_error_rms_m)
-    assert m.path_error_rms_m < 0.6 * m_l1.path_error_rms_m, (m.path_error_rms_m,
-                                                               m_l1.path_error_rms_m)
+    _assert_rms_below(m, 0.8, m_old)
+    _assert_rms_below(m, 0.6, m_l1)
 
 
 def test_measurement_delay_is_part_of_the_identified_lead(paper_scenario, paper_trajectory):
@@ -208,10 +209,9 @@ def test_measurement_delay_is_part_of_the_identified_lead(paper_scenario, paper_
     sc = _with_sim(paper_scenario, delay_steps=3)
     assert identified(sc, paper_trajectory).controller.response_delay_s == pytest.approx(0.03)
     _, m = run_case(sc, paper_trajectory, "path")
-    _, m0 = run_case(sc.with_(controller=dataclasses.replace(sc.controller, response_delay_s=0.0)),
-                     paper_trajectory, "path")
+    _, m0 = run_case(_with_controller(sc, response_delay_s=0.0), paper_trajectory, "path")
     assert m.completed and m0.completed
-    assert m.path_error_rms_m < 0.6 * m0.path_error_rms_m, (m.path_error_rms_m, m0.path_error_rms_m)
+    _assert_rms_below(m, 0.6, m0)
 
 
 def test_lead_is_the_constant_turn_in_the_current_wind(paper_scenario, paper_trajectory):
@@ -220,9 +220,7 @@ def test_lead_is_the_constant_turn_in_the_current_wind(paper_scenario, paper_tra
 
     from flatmpc.modes import make_controller
 
-    sc = paper_scenario.with_(controller=dataclasses.replace(paper_scenario.controller,
-                                                             response_delay_s=0.7,
-                                                             turn_gain=0.9))
+    sc = _with_controller(paper_scenario, response_delay_s=0.7, turn_gain=0.9)
     c = make_controller("path", sc, paper_trajectory)
     assert c.response_delay == 0.7
     w, gust = np.array([3.0, -2.0]), np.array([0.5, 1.0])

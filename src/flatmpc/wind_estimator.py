@@ -61,8 +61,6 @@ def kalman_gust_time_constant(position_noise_m: float, Te: float, sigma: float,
                     ("airspeed", airspeed)):
         if not math.isfinite(v) or v <= 0.0:
             raise ScenarioError(f"{name}: expected a finite number > 0, got {v!r}")
-    if position_noise_m == 0.0:
-        return MIN_GUST_TIME_CONSTANT
     q = 2.0 * sigma * sigma * airspeed / scale_length
     r = position_noise_m * position_noise_m * Te
     return max(MIN_GUST_TIME_CONSTANT, (r / q) ** 0.25)

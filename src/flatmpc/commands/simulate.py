@@ -85,6 +85,18 @@ def parse_start(text: str) -> tuple[np.ndarray, float | None]:
     return v, None
 
 
+def parse_noise(text: str) -> tuple[float, ...]:
+    """``"SX,SY,SPSI,SH,SVA,SPHI"`` → the standard deviations as floats (their count and
+    signs are checked by :class:`~flatmpc.scenario.SimulationSettings`).
+
+    Raises :class:`ScenarioError` naming ``--noise`` for a value that is not a number.
+    """
+    try:
+        return tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise ScenarioError(f"--noise: expected 6 comma-separated numbers, got {text!r}") from None
+
+
 def rejection_warnings(attempts: Sequence[dict[str, Any]]) -> list[str]:
     """One line per rejected replan of ``attempts`` (:func:`~flatmpc.runner.replan_attempts`):
     ``warning: replan at t=35.0 s rejected: <reason>; kept the current reference``."""
@@ -108,10 +120,7 @@ def _override(sc: Any, args: argparse.Namespace) -> Any:
         sim = dataclasses.replace(sim, gusts=args.gusts)
     faults: dict[str, Any] = {}
     if args.noise is not None:
-        try:
-            faults["noise_std"] = tuple(float(v) for v in args.noise.split(","))
-        except ValueError:
-            raise ScenarioError(f"--noise: expected 6 comma-separated numbers, got {args.noise!r}") from None
+        faults["noise_std"] = parse_noise(args.noise)
     for name in ("delay_steps", "nan_rate", "outlier_rate"):
         if getattr(args, name) is not None:
             faults[name] = getattr(args, name)
