@@ -90,6 +90,7 @@ def test_compiled_controller_equals_python_on_6dof_in_turbulence(case, tmp_path)
     proj = generate(sc, tr, "path", tmp_path / "p6")
     assert proj.manifest["turn_gain"] != 1.0
     assert proj.manifest["response_delay_s"] == pytest.approx(0.2)
+    assert proj.manifest["gust_lag_s"] == pytest.approx(0.3)
     build(proj.path)
     res_py, m_py = run_case(sc, tr, "path")
     res_c, m_c = run_case(sc, tr, "path",
@@ -163,6 +164,7 @@ def test_cli_simulate_with_controller(projects, capsys):
     err = capsys.readouterr().err
     assert "turn gain 1; for this flight's plant it is 0.943" in err
     assert "response delay 0; for this flight's plant and sensors it is 0.2" in err
+    assert "gust lag 0; for this flight's plant it is 0.3" in err
     assert "gust filter" not in err
     # made without sensor noise, flown with 5 cm of it: the gust filter is named
     assert main(["simulate", "paper", "--noise", "0.05,0.05,0.001,0.05,0.02,0.0005",

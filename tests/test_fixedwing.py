@@ -306,3 +306,33 @@ def test_trim_over_the_flight_envelope(va):
     was rejected although the residual was 4e-15)."""
     tr = trim(va)
     assert tr.residual < 1e-8 and 0.0 <= tr.throttle <= 1.0
+
+
+def test_set_wind_is_a_step_gust_for_both_plants_and_the_faults_wrapper():
+    """``Plant.set_wind``: the 3-DOF plant drifts with the new wind from the next step on;
+    the 6-DOF vehicle keeps its ground velocity and meets it as a gust (its nose turns
+    into the new relative wind); the sensor-faults wrapper passes it on; a later reset
+    starts in it; anything but a Wind is refused by name."""
+    from flatmpc.faults import SensorFaults
+    from flatmpc.plant import UAV3DOFPlant
+
+    p3 = UAV3DOFPlant()
+    p3.reset(np.array([0.0, 0.0, 150.0]), 0.0, 23.0)
+    p3.set_wind(Wind(0.0, 2.0))
+    p3.step(np.array([23.0, 0.0]), 0.1)
+    assert p3.output()[1] == pytest.approx(0.2)
+    p6 = FixedWingPlant()
+    wrapped = SensorFaults(p6, delay_steps=1)
+    wrapped.reset(np.array([0.0, 0.0, 150.0]), 0.0, 23.0)
+    wrapped.set_wind(Wind(0.0, 2.0))
+    assert p6.wind == Wind(0.0, 2.0)
+    for _ in range(100):
+        p6.step(np.array([23.0, 0.0]), DT)
+    assert p6.output()[2] < -0.03               # turned into the wind from the west
+    p6.reset(np.array([0.0, 0.0, 150.0]), 0.0, 23.0)
+    y0 = p6.output()
+    p6.step(np.array([23.0, 0.0]), DT)
+    assert (p6.output()[1] - y0[1]) / DT == pytest.approx(2.0, abs=0.05)
+    for plant in (p3, p6, wrapped):
+        with pytest.raises(ScenarioError, match="wind"):
+            plant.set_wind((0.0, 2.0))

@@ -18,7 +18,7 @@ from flatmpc.cli import _join_negative_values
 from flatmpc.commands.simulate import parse_start
 from flatmpc.errors import ScenarioError
 from flatmpc.runner import run_case
-from flatmpc.wind import parse_wind
+from flatmpc.wind import Wind, parse_wind
 
 #: Largest waypoint miss after the capture on the 3-DOF plant (issue 13) [m].
 CAPTURE_MISS_M = 2.0
@@ -160,19 +160,19 @@ def test_6dof_turn_gain_is_identified_and_shrinks_the_calm_floor(paper_scenario,
 def test_response_delay_is_identified_and_led(paper_scenario, paper_trajectory):
     """The Aerosonde's turn answers its bank command 0.2 s late (the roll loop and the
     airframe's yaw response); the runner identifies it (0 for the 3-DOF plant) and the QP
-    plans from the state that far ahead. 6-DOF in calm air: 0.120 m rms without the lead,
-    0.064 m with it. In moderate turbulence (4 m/s from the north-east, seed 0) the lead
-    took the flight from 4.66 to 1.20 m with the gust settings before 2026-12-19; with the
-    Kalman gust filter held over 20 s it flies 1.09 m with or without it, and stays under
-    half of L1's."""
+    plans from the state that far ahead. 6-DOF in calm air, the gust lag left out: 0.120 m
+    rms without the lead, 0.064 m with it. In moderate turbulence (4 m/s from the
+    north-east, seed 0) with the default lead (turn delay and gust lag) ``path`` stays
+    under half of L1's error."""
     from flatmpc.runner import identified
 
     sc = _with_sim(paper_scenario, plant="6dof")
     d6 = identified(sc, paper_trajectory).controller.response_delay_s
     d3 = identified(_with_sim(paper_scenario, plant="3dof"), paper_trajectory).controller
     assert d6 == pytest.approx(0.2) and d3.response_delay_s == 0.0
-    _, m = run_case(sc, paper_trajectory, "path")
-    _, m0 = run_case(_with_controller(sc, response_delay_s=0.0), paper_trajectory, "path")
+    turn_only = _with_controller(sc, gust_lag_s=0.0)
+    _, m = run_case(turn_only, paper_trajectory, "path")
+    _, m0 = run_case(_with_controller(turn_only, response_delay_s=0.0), paper_trajectory, "path")
     assert m.completed
     _assert_rms_below(m, 0.65, m0)
     gusty = _with_sim(paper_scenario, plant="6dof", wind="4@45", gusts="moderate", seed=0)
@@ -189,8 +189,10 @@ def test_fast_gust_held_over_the_horizon_holds_calm_moderate_turbulence(paper_sc
     """The hardest class of the campaign, 6-DOF in calm air with moderate turbulence,
     seed 0: with the gust filter of 0.1 s decaying over 6 s (the defaults before
     2026-12-19) ``path`` flew 3.18 m rms; with the Kalman filter (0.05 s without noise)
-    held over 20 s it flies 2.29 m, L1 4.33 m."""
-    sc = _with_sim(paper_scenario, plant="6dof", gusts="moderate", seed=0)
+    held over 20 s it flies 2.29 m, L1 4.33 m (both with the lead of the turn delay
+    alone, the gust lag left out)."""
+    sc = _with_controller(_with_sim(paper_scenario, plant="6dof", gusts="moderate", seed=0),
+                          gust_lag_s=0.0)
     old = _with_controller(sc, gust_filter_s=0.1, gust_decay_s=6.0)
     _, m = run_case(sc, paper_trajectory, "path")
     _, m_old = run_case(old, paper_trajectory, "path")
@@ -198,6 +200,40 @@ def test_fast_gust_held_over_the_horizon_holds_calm_moderate_turbulence(paper_sc
     assert m.completed
     _assert_rms_below(m, 0.8, m_old)
     _assert_rms_below(m, 0.6, m_l1)
+
+
+def test_gust_lag_is_identified_on_the_plant():
+    """A side-wind step: the Aerosonde weathercocks into it, so the drift the model sees
+    answers 0.3 s late (at 23 m/s: 0.31 s); the 3-DOF plant's drift is the model's (0).
+    The plant is left in calm air."""
+    from flatmpc.fixedwing_plant import FixedWingPlant
+    from flatmpc.mpc.turn_gain import identify_gust_lag
+    from flatmpc.plant import UAV3DOFPlant
+
+    p3 = UAV3DOFPlant(wind=Wind(2.0, 1.0))
+    assert identify_gust_lag(p3, 23.0) == 0.0
+    assert p3.wind == Wind()
+    p6 = FixedWingPlant()
+    assert 0.25 <= identify_gust_lag(p6, 23.0) <= 0.4
+    assert p6.wind == Wind()
+
+
+@pytest.mark.slow
+def test_gust_lag_is_led_in_moderate_turbulence(paper_scenario, paper_trajectory):
+    """The calm-air moderate-turbulence flight (6-DOF, seed 1) that held ``path``'s p95
+    above L1's in the campaign: 6.12 m rms with the lead of the turn delay alone (0.2 s),
+    3.01 m with the gust lag added (0.5 s); L1 flies 3.76 m (measured 2026-12-19)."""
+    from flatmpc.runner import identified
+
+    sc = _with_sim(paper_scenario, plant="6dof", gusts="moderate", seed=1)
+    assert identified(sc, paper_trajectory).controller.gust_lag_s == pytest.approx(0.3)
+    _, m = run_case(sc, paper_trajectory, "path")
+    _, m0 = run_case(_with_controller(sc, gust_lag_s=0.0), paper_trajectory, "path")
+    _, m_l1 = run_case(sc, paper_trajectory, "l1")
+    assert m.completed
+    _assert_rms_below(m, 0.6, m0)
+    _assert_rms_below(m, 0.9, m_l1)
+    assert m.rate_violation_max == 0.0 and m.input_violation_max == 0.0
 
 
 def test_measurement_delay_is_part_of_the_identified_lead(paper_scenario, paper_trajectory):
@@ -241,6 +277,8 @@ def test_response_delay_is_validated(paper_scenario):
     for bad in (-0.1, 3.0, float("nan"), True, "guess"):
         with pytest.raises(ScenarioError, match="controller.response_delay_s"):
             dataclasses.replace(paper_scenario.controller, response_delay_s=bad)
+        with pytest.raises(ScenarioError, match="controller.gust_lag_s"):
+            dataclasses.replace(paper_scenario.controller, gust_lag_s=bad)
 
 
 def test_start_parsing_takes_a_heading_and_negative_lists():

@@ -29,6 +29,7 @@ from .limits import Limits
 from .linearize import discretize
 from .models.uav3dof import UAV3DOF
 from .plant import OUTPUT_NAMES, Plant
+from .wind import Wind
 from .wind_estimator import WindEstimator
 
 __all__ = ["OUTLIER_AIRSPEED", "OUTLIER_JUMP_M", "MeasurementGuard", "SensorFaults"]
@@ -122,6 +123,9 @@ class SensorFaults(Plant):
         self.plant.step(u_cmd, dt)
         self._fifo.append(np.asarray(self.plant.output(), float).copy())
         self._steps += 1
+
+    def set_wind(self, wind: Wind) -> None:
+        self.plant.set_wind(wind)
 
     def output(self) -> np.ndarray:
         y = self._fifo[0].copy()        # the oldest kept: delay_steps steps old once full

@@ -261,6 +261,12 @@ class FixedWingPlant(Plant):
         x = self._x
         return np.array([x[0], x[1], x[8], -x[2], self._va, x[6]])
 
+    def set_wind(self, wind: Wind) -> None:
+        if not isinstance(wind, Wind):
+            raise ScenarioError(f"wind: expected a Wind, got {type(wind).__name__}")
+        self.wind = wind
+        self._wind = (float(wind.dx), float(wind.dy), 0.0)
+
     # ------------------------------------------------------------------ extras
     @property
     def state(self) -> np.ndarray:

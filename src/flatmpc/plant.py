@@ -55,6 +55,11 @@ class Plant(ABC):
     def output(self) -> np.ndarray:
         """Measurement ``(x, y, Ψ, h, v_a, Φ)`` of shape (6,)."""
 
+    @abstractmethod
+    def set_wind(self, wind: Wind) -> None:
+        """Change the steady wind from the next step on (and for later resets): the vehicle
+        keeps its state, so it meets the change as a step gust."""
+
     def command_altitude(self, altitude: float, climb_rate: float = 0.0) -> None:
         """Set the vertical reference: altitude ``h_ref`` [m] and its rate [m/s], held
         until the next call. A plant starts holding its reset altitude; a simulator calls
@@ -134,3 +139,9 @@ class UAV3DOFPlant(Plant):
 
     def output(self) -> np.ndarray:
         return np.array([self.x[0], self.x[1], self.x[2], self.h, self.u[0], self.u[1]])
+
+    def set_wind(self, wind: Wind) -> None:
+        if not isinstance(wind, Wind):
+            raise ScenarioError(f"wind: expected a Wind, got {type(wind).__name__}")
+        self.wind = wind
+        self._d = wind.vector

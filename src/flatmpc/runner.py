@@ -50,10 +50,11 @@ def make_plant(scenario: Scenario) -> Plant:
     return plant
 
 
-#: Identified turn gains and response delays of the plants flown in this process, by
-#: plant and conditions.
+#: Identified turn gains, response delays and gust lags of the plants flown in this
+#: process, by plant and conditions.
 _TURN_GAINS: dict[tuple[Any, ...], float] = {}
 _DELAYS: dict[tuple[Any, ...], float] = {}
+_GUST_LAGS: dict[tuple[Any, ...], float] = {}
 
 
 def design_gust_time_constant(scenario: Scenario, trajectory: Trajectory, airspeed: float) -> float:
@@ -86,14 +87,17 @@ def identified(scenario: Scenario, trajectory: Trajectory) -> Scenario:
     (:func:`~flatmpc.mpc.turn_gain.identify_response_delay`, with that gain; 0 for the
     3-DOF plant) plus the simulated measurement delay (``simulation.delay_steps`` control
     periods): the lead then predicts the state from the old measurement to the time the
-    vehicle answers the command. Other scenarios are returned as they are."""
+    vehicle answers the command. ``controller.gust_lag_s = "identify"`` is resolved the
+    same way (:func:`~flatmpc.mpc.turn_gain.identify_gust_lag`: the lag of the vehicle's
+    drift behind a side-wind step; 0 for the 3-DOF plant). Other scenarios are returned as
+    they are."""
     import dataclasses
 
     cs = scenario.controller
     if (cs.turn_gain != "identify" and cs.response_delay_s != "identify"
-            and cs.gust_filter_s != "auto"):
+            and cs.gust_lag_s != "identify" and cs.gust_filter_s != "auto"):
         return scenario
-    from .mpc.turn_gain import identify_response_delay, identify_turn_gain
+    from .mpc.turn_gain import identify_gust_lag, identify_response_delay, identify_turn_gain
     from .wind import Wind
 
     sim, lim = scenario.simulation, scenario.limits
@@ -122,6 +126,13 @@ def identified(scenario: Scenario, trajectory: Trajectory) -> Scenario:
                                                         bank=min(0.3, lim.bank),
                                                         bank_rate=lim.bank_rate)
         changes["response_delay_s"] = d + sim.delay_steps * cs.Te
+    if cs.gust_lag_s == "identify":
+        lag = _GUST_LAGS.get(key)
+        if lag is None:
+            if plant is None:
+                plant = make_plant(scenario.with_(simulation=calm))
+            lag = _GUST_LAGS[key] = identify_gust_lag(plant, va, Te=cs.Te)
+        changes["gust_lag_s"] = lag
     if cs.gust_filter_s == "auto":
         changes["gust_filter_s"] = design_gust_time_constant(scenario, trajectory, va)
     return scenario.with_(controller=dataclasses.replace(cs, **changes))

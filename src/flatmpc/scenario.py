@@ -278,6 +278,19 @@ class ControllerSettings:
         Aerosonde under its autopilot, 0 for the 3-DOF plant; a controller built
         directly, without the runner, takes 0); a number ≥ 0 fixes it; 0 is the chapter's
         instantaneous model.
+    gust_lag_s : "identify" or float
+        Lag of the vehicle's drift behind a side gust [s], added to the lead of
+        ``response_delay_s``: the QP plans from the state ``response_delay_s +
+        gust_lag_s`` ahead. A real airframe weathercocks into a side gust, so the wind the
+        model's drift ``ṗ = v_a (cos Ψ, sin Ψ) + w`` sees in its motion answers a gust late,
+        and the MPC with it. ``"identify"`` (default): the runner identifies it on the
+        scenario's plant in calm air before the flight
+        (:func:`~flatmpc.mpc.turn_gain.identify_gust_lag`, a side-wind step: 0.31 s for
+        the 6-DOF Aerosonde, 0 for the 3-DOF plant; a controller built directly takes 0);
+        a number ≥ 0 fixes it. It trades calm-air precision for turbulence: on the 6-DOF
+        plant ``path`` flies 0.16 m rms in calm air where 0 flies 0.064 m, and in moderate
+        turbulence 1.88 / 1.86 / 2.32 m median (calm air / 4 / 8 m/s) where 0 flies
+        2.29 / 2.25 / 3.20 m (README, "Robust flight").
     wind_tol : float
         The linearization tables and the wind-feasible timing are rebuilt along the
         wind-aware reference when the mean wind estimate moved more than this from theirs
@@ -320,6 +333,7 @@ class ControllerSettings:
     gust_decay_s: float = 20.0
     turn_gain: str | float = "identify"
     response_delay_s: str | float = "identify"
+    gust_lag_s: str | float = "identify"
     wind_tol: float = 0.5
     osqp_check_termination: int = 10
 
@@ -408,6 +422,13 @@ class ControllerSettings:
                 raise ScenarioError(f"controller.response_delay_s: expected 'identify' or a "
                                     f"delay in [0, 2] s, got {rd!r}")
             object.__setattr__(self, "response_delay_s", float(rd))
+        gl = self.gust_lag_s
+        if gl != "identify":
+            if (isinstance(gl, bool) or not isinstance(gl, (int, float))
+                    or not 0.0 <= gl <= 2.0):
+                raise ScenarioError(f"controller.gust_lag_s: expected 'identify' or a lag in "
+                                    f"[0, 2] s, got {gl!r}")
+            object.__setattr__(self, "gust_lag_s", float(gl))
 
     @property
     def dt_pred(self) -> float:

@@ -103,6 +103,9 @@ def _check_supported(scenario: Scenario, mode: str) -> None:
     if isinstance(c.response_delay_s, str):
         raise ScenarioError(f"controller.response_delay_s: the C export needs a fixed delay (a "
                             f"number, or 'identify' resolved first), got {c.response_delay_s!r}")
+    if isinstance(c.gust_lag_s, str):
+        raise ScenarioError(f"controller.gust_lag_s: the C export needs a fixed lag (a number, "
+                            f"or 'identify' resolved first), got {c.gust_lag_s!r}")
     if scenario.events or scenario.moving_target is not None:
         raise ScenarioError("events: the C export flies one reference; this scenario replans")
 
@@ -129,8 +132,8 @@ def generate(scenario: Scenario, trajectory: Trajectory, mode: str, out: str | P
     ----------
     scenario : Scenario
         Limits, controller settings and (for the benchmark's flight) the simulation's wind.
-        ``controller.turn_gain = "identify"`` is resolved first
-        (:func:`~flatmpc.runner.identified`).
+        The controller's ``"identify"`` and ``"auto"`` settings (turn gain, response
+        delay, gust lag, gust filter) are resolved first (:func:`~flatmpc.runner.identified`).
     trajectory : Trajectory
         The planned reference (3-DOF UAV flat system).
     mode : {"tracking", "path"}
@@ -222,7 +225,7 @@ def generate(scenario: Scenario, trajectory: Trajectory, mode: str, out: str | P
         ("double", "fmpc_capture_max", path.capture_max),
         ("double", "fmpc_capture_gain", path.capture_gain),
         ("double", "fmpc_turn_k", turn_k),
-        ("double", "fmpc_response_delay", float(ctrl.response_delay)),
+        ("double", "fmpc_lead", float(ctrl.lead)),
         ("double", "fmpc_sim_t_end", trajectory.tf + scenario.simulation.margin_s),
     ]
     arrays: list[tuple[str, str, Any]] = [
@@ -300,6 +303,7 @@ def generate(scenario: Scenario, trajectory: Trajectory, mode: str, out: str | P
                 "tf": trajectory.tf, "horizon": N, "stage_dts": [float(v) for v in h],
                 "n_lin": table.n_lin, "turn_gain": turn_k,
                 "response_delay_s": float(ctrl.response_delay),
+                "gust_lag_s": float(ctrl.gust_lag),
                 "gust_filter_s": float(ctrl._estimator.gust_time_constant or 0.0),
                 "osqp_check_termination": int(mpc._settings["check_termination"]), "qp": {"variables": mpc.n_var,
                                                                  "constraints": mpc.n_con},

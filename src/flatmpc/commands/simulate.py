@@ -169,6 +169,7 @@ def run(args: argparse.Namespace) -> int:
         ident = identified(sc, traj).controller
         for key, name, of in (("turn_gain", "turn gain", "plant"),
                               ("response_delay_s", "response delay", "plant and sensors"),
+                              ("gust_lag_s", "gust lag", "plant"),
                               ("gust_filter_s", "gust filter", "sensors")):
             v, made = getattr(ident, key), probe.get(key)
             if isinstance(v, float) and made is not None and abs(v - float(made)) > 1e-9:

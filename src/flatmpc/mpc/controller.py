@@ -12,8 +12,9 @@ is this controller with a clock (:mod:`flatmpc.mpc.clock`) and a plan strategy
 2. **turn gain**: the vehicle's turn-rate gain (:class:`~flatmpc.mpc.turn_gain.TurnGain`),
    which maps the QP's bank to the command;
 3. **clock**: the virtual time τ of the step (nominal, or re-timed by (8.20)); with a
-   response delay (``settings.response_delay_s``) the QP plans from the state predicted
-   that far ahead, against the reference as far ahead;
+   lead (the response delay ``settings.response_delay_s`` plus the gust lag
+   ``settings.gust_lag_s``) the QP plans from the state predicted that far ahead, against
+   the reference as far ahead;
 4. **horizon**: the QP of the next horizon length (Remark 8.8 for the α modes);
 5. **plan**: one or more QP solves (:meth:`~flatmpc.mpc.plans.PlanStrategy.plan`);
 6. **record**: the command ``u_0``, :attr:`MPCController.info` and the per-step record.
@@ -91,6 +92,11 @@ class MPCController(Controller):
     response_delay : float
         The compensated delay of the vehicle's turn [s] (``settings.response_delay_s``;
         0 when it is left ``"identify"`` without the runner).
+    gust_lag : float
+        The lag of the vehicle's drift behind a side gust [s] (``settings.gust_lag_s``;
+        0 when it is left ``"identify"`` without the runner).
+    lead : float
+        ``response_delay + gust_lag``: the QP plans from the state this far ahead.
     wind_estimate : ndarray (2,)
         Wind used at the last step.
     last_solution : MPCSolution or None
@@ -153,6 +159,9 @@ class MPCController(Controller):
                              else 1.0 if tg == "identify" else float(tg))
         rd = s.response_delay_s            # "identify" is resolved by the runner; unresolved: 0
         self.response_delay = 0.0 if isinstance(rd, str) else float(rd)
+        gl = s.gust_lag_s                  # "identify" is resolved by the runner; unresolved: 0
+        self.gust_lag = 0.0 if isinstance(gl, str) else float(gl)
+        self.lead = self.response_delay + self.gust_lag
         self._g = float(sys_.g)
         self._x_lead = np.empty(3)
         self._u_prev = np.array([limits.u_min[0], 0.0])
@@ -240,10 +249,10 @@ class MPCController(Controller):
         return w, w_ref, w_mod, gust, dt
 
     def _lead(self, x: np.ndarray, y: np.ndarray, w: np.ndarray, gust: np.ndarray) -> np.ndarray:
-        """The state :attr:`response_delay` ahead of ``x``: the measured airspeed and bank
+        """The state :attr:`lead` ahead of ``x``: the measured airspeed and bank
         (``y[4]``, ``y[5]``) held, turning at the applied gain's ``k g tan Φ / v_a``, in the
         current wind ``w + gust`` (closed form of the constant turn)."""
-        d = self.response_delay
+        d = self.lead
         va = float(y[4])
         psi = float(x[2])
         r = self.turn.k * self._g * math.tan(float(y[5])) / va
@@ -278,9 +287,9 @@ class MPCController(Controller):
         hz = self.horizon(strategy.next_horizon())
         x = clock.shown_state(y)
         tau_plan = tau
-        if self.response_delay > 0.0:
+        if self.lead > 0.0:
             x = self._lead(x, y, w, gust)
-            tau_plan = tau + self.response_delay * strategy.alpha * self.models.rate(tau)
+            tau_plan = tau + self.lead * strategy.alpha * self.models.rate(tau)
         w_mod = hz.model_wind(w_mod, gust)
         sol, x_ref, u_ref, alpha = strategy.plan(hz, x, up, tau_plan, w_ref, w_mod)
         strategy.alpha = alpha

@@ -40,7 +40,8 @@ Default tracking problem
     reference (``affine = "reference"``), a **Riccati terminal cost** of the local
     linearization and an **input-rate penalty** ``S = R · (1 s)²``; on a plant whose turn
     lags its bank command (the 6-DOF one, identified by the runner) the QP plans from the
-    state that delay ahead (``response_delay_s``, :meth:`MPCController._lead`).
+    state that delay ahead, plus the lag of the vehicle's drift behind a side gust
+    (``response_delay_s + gust_lag_s``, :meth:`MPCController._lead`).
     ``benchmarks/bench_mpc.py --study`` prints the effect of switching each choice off;
     the README has the measured numbers.
 

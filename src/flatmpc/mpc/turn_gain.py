@@ -23,8 +23,9 @@ import numpy as np
 
 from ..errors import ScenarioError
 from ..plant import Plant
+from ..wind import Wind
 
-__all__ = ["TurnGain", "identify_response_delay", "identify_turn_gain"]
+__all__ = ["TurnGain", "identify_gust_lag", "identify_response_delay", "identify_turn_gain"]
 
 
 class TurnGain:
@@ -209,3 +210,43 @@ def identify_response_delay(plant: Plant, airspeed: float, k: float = 1.0, Te: f
         raise ScenarioError("controller.response_delay_s: the plant's turn could not be "
                             "identified (non-finite heading); give a number instead of 'identify'")
     return best * Te
+
+
+def identify_gust_lag(plant: Plant, airspeed: float, Te: float = 0.01, gust: float = 1.0,
+                      settle_s: float = 1.0, max_lag: float = 2.0) -> float:
+    """Lag of a plant's drift behind a side gust [s], under its inner loops.
+
+    The plant (give it calm air; it is left in calm air) is flown straight north at
+    ``airspeed``, wings level; after ``settle_s`` the wind steps to ``gust`` m/s toward
+    the east (:meth:`~flatmpc.plant.Plant.set_wind`). The wind the prediction model sees
+    in the vehicle's motion, ``ṗ − v_a (cos Ψ, sin Ψ)`` over each step (what the wind
+    observer differences), is compared with the step: the lag is the time it stays below
+    ``1 − e⁻¹`` of it (the time constant of a first-order answer; a multiple of ``Te``,
+    at most ``max_lag``). The 6-DOF Aerosonde weathercocks into a side gust: its nose
+    takes about 0.3 s to turn into the new relative wind, and until then the vehicle
+    neither drifts nor turns as the model of a drift ``ṗ = v_a (cos Ψ, sin Ψ) + w``
+    says; the 3-DOF plant, whose drift is the model's, answers within the step (0).
+    """
+    n_settle = int(round(settle_s / Te))
+    n_max = int(round(max_lag / Te))
+    plant.set_wind(Wind())
+    plant.reset(np.array([0.0, 0.0, 150.0]), 0.0, airspeed)
+    u = np.array([airspeed, 0.0])
+    for _ in range(n_settle):
+        plant.step(u, Te)
+    y = plant.output()
+    plant.set_wind(Wind(0.0, gust))
+    try:
+        for i in range(n_max + 1):
+            plant.step(u, Te)
+            y1 = plant.output()
+            seen = (y1[1] - y[1]) / Te - y1[4] * math.sin(y1[2])
+            if not math.isfinite(seen):
+                break
+            if seen >= (1.0 - math.exp(-1.0)) * gust:
+                return i * Te
+            y = y1
+    finally:
+        plant.set_wind(Wind())
+    raise ScenarioError(f"controller.gust_lag_s: the plant's drift did not answer a side gust "
+                        f"within {max_lag} s; give a number instead of 'identify'")

@@ -848,10 +848,11 @@ static int moved(const double a[2], const double b[2], double tol) {
     return fabs(a[0] - b[0]) > tol || fabs(a[1] - b[1]) > tol;
 }
 
-/* the state fmpc_response_delay ahead of x: the measured airspeed and bank held, turning at
+/* the state fmpc_lead ahead of x (the turn's delay plus the drift's lag behind a side gust):
+   the measured airspeed and bank held, turning at
    k g tan(phi) / v_a, in the current wind wc (MPCController._lead) */
 static void lead(double x[3], const double y[6], const double wc[2]) {
-    double d = fmpc_response_delay, va = y[4], psi = x[2];
+    double d = fmpc_lead, va = y[4], psi = x[2];
     double r = fmpc_turn_k * fmpc_g * tan(y[5]) / va;
     if (fabs(r * d) > 1e-9) {
         double p1 = psi + r * d;
@@ -899,12 +900,12 @@ int fmpc_step(double t, const double y[6], double u[2]) {
     tau = clock_advance(y, dt);
     clock_shown(y, x);
     tau_plan = tau;
-    if (fmpc_response_delay > 0.0) {   /* plan from the state as far ahead as the turn lags */
+    if (fmpc_lead > 0.0) {   /* plan from the state as far ahead as the vehicle answers */
         double wc[2];
         wc[0] = w[0] + gust[0];
         wc[1] = w[1] + gust[1];
         lead(x, y, wc);
-        tau_plan = tau + fmpc_response_delay * timing_rate(tau);
+        tau_plan = tau + fmpc_lead * timing_rate(tau);
     }
     /* 3. the reference of the stages, at the wind-feasible rate */
     t_tau = interp(tau_plan, g_tau, tm_t, GN);
