@@ -53,6 +53,9 @@ def test_paper_scenario_has_the_chapter_data():
     assert (c.Q, c.Q_frame) == ((10.0, 300.0, 0.1), "path")
     lit = load_scenario("paper-literal").controller
     assert (lit.Q, lit.Q_frame) == ((100.0, 100.0, 0.1), "world")
+    # the chapter's instantaneous model: no turn delay, no gust lag, no lead
+    assert (lit.turn_gain, lit.response_delay_s, lit.gust_lag_s) == (1.0, 0.0, 0.0)
+    assert (c.response_delay_s, c.gust_lag_s) == ("identify", "identify")
     # the horizon is flatmpc's (9 s, README "Robust flight"), the chapter's N_p = 7 in paper-literal
     assert c.horizon == 20 and sum(c.stage_dts) == pytest.approx(9.0)
     np.testing.assert_array_equal(sc.simulation.path_start, [-30.0, -800.0, 150.0])
