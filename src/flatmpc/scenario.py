@@ -285,7 +285,7 @@ class ControllerSettings:
         model's drift ``ṗ = v_a (cos Ψ, sin Ψ) + w`` sees in its motion answers a gust late,
         and the MPC with it. ``"identify"`` (default): the runner identifies it on the
         scenario's plant in calm air before the flight
-        (:func:`~flatmpc.mpc.turn_gain.identify_gust_lag`, a side-wind step: 0.31 s for
+        (:func:`~flatmpc.mpc.turn_gain.identify_gust_lag`, a side-wind step: 0.3 s for
         the 6-DOF Aerosonde, 0 for the 3-DOF plant; a controller built directly takes 0);
         a number ≥ 0 fixes it. It trades calm-air precision for turbulence: on the 6-DOF
         plant ``path`` flies 0.16 m rms in calm air where 0 flies 0.064 m, and in moderate
@@ -415,20 +415,13 @@ class ControllerSettings:
                 raise ScenarioError(f"controller.turn_gain: expected 'identify', 'estimate' or a "
                                     f"number in [0.5, 2], got {tg!r}")
             object.__setattr__(self, "turn_gain", float(tg))
-        rd = self.response_delay_s
-        if rd != "identify":
-            if (isinstance(rd, bool) or not isinstance(rd, (int, float))
-                    or not 0.0 <= rd <= 2.0):
-                raise ScenarioError(f"controller.response_delay_s: expected 'identify' or a "
-                                    f"delay in [0, 2] s, got {rd!r}")
-            object.__setattr__(self, "response_delay_s", float(rd))
-        gl = self.gust_lag_s
-        if gl != "identify":
-            if (isinstance(gl, bool) or not isinstance(gl, (int, float))
-                    or not 0.0 <= gl <= 2.0):
-                raise ScenarioError(f"controller.gust_lag_s: expected 'identify' or a lag in "
-                                    f"[0, 2] s, got {gl!r}")
-            object.__setattr__(self, "gust_lag_s", float(gl))
+        for key, noun in (("response_delay_s", "delay"), ("gust_lag_s", "lag")):
+            v = getattr(self, key)
+            if v != "identify":
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or not 0.0 <= v <= 2.0:
+                    raise ScenarioError(f"controller.{key}: expected 'identify' or a {noun} in "
+                                        f"[0, 2] s, got {v!r}")
+                object.__setattr__(self, key, float(v))
 
     @property
     def dt_pred(self) -> float:
