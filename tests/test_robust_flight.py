@@ -40,6 +40,17 @@ def _assert_rms_below(m, factor, ref):
                                                                  ref.path_error_rms_m)
 
 
+def _path_beats_l1(sc, trajectory, factor):
+    """Fly ``sc`` in ``path`` and in L1: ``path`` completes below ``factor`` times L1's
+    path error rms, with no command outside its box or rate limit. Returns its metrics."""
+    _, m = run_case(sc, trajectory, "path")
+    _, m_l1 = run_case(sc, trajectory, "l1")
+    assert m.completed
+    _assert_rms_below(m, factor, m_l1)
+    assert m.input_violation_max == 0.0 and m.rate_violation_max == 0.0
+    return m
+
+
 def test_start_two_metres_off_flies_along_the_path(paper_scenario, paper_trajectory):
     """From (1, 2) tracking used to point back at the reference start, turn around and
     miss the waypoints by 537 m (not completed); the default heading is now the path's at
@@ -114,11 +125,7 @@ def test_moderate_turbulence_8_mps_path_mode_beats_l1(paper_scenario, paper_traj
     30 m rms. Before the gust entered the prediction model it flew 13.8 m (L1 33.5 m); now
     3.7 m."""
     sc = _with_sim(paper_scenario, plant="6dof", wind="8@45", gusts="moderate", seed=3)
-    _, m = run_case(sc, paper_trajectory, "path")
-    _, m_l1 = run_case(sc, paper_trajectory, "l1")
-    assert m.completed
-    _assert_rms_below(m, 0.25, m_l1)
-    assert m.input_violation_max == 0.0 and m.rate_violation_max == 0.0
+    _path_beats_l1(sc, paper_trajectory, 0.25)
 
 
 @pytest.mark.slow
@@ -176,11 +183,7 @@ def test_response_delay_is_identified_and_led(paper_scenario, paper_trajectory):
     assert m.completed
     _assert_rms_below(m, 0.65, m0)
     gusty = _with_sim(paper_scenario, plant="6dof", wind="4@45", gusts="moderate", seed=0)
-    _, mg = run_case(gusty, paper_trajectory, "path")
-    _, m_l1 = run_case(gusty, paper_trajectory, "l1")
-    assert mg.completed
-    _assert_rms_below(mg, 0.5, m_l1)
-    assert mg.rate_violation_max == 0.0 and mg.input_violation_max == 0.0
+    _path_beats_l1(gusty, paper_trajectory, 0.5)
 
 
 @pytest.mark.slow
@@ -227,13 +230,9 @@ def test_gust_lag_is_led_in_moderate_turbulence(paper_scenario, paper_trajectory
 
     sc = _with_sim(paper_scenario, plant="6dof", gusts="moderate", seed=1)
     assert identified(sc, paper_trajectory).controller.gust_lag_s == pytest.approx(0.3)
-    _, m = run_case(sc, paper_trajectory, "path")
+    m = _path_beats_l1(sc, paper_trajectory, 0.9)
     _, m0 = run_case(_with_controller(sc, gust_lag_s=0.0), paper_trajectory, "path")
-    _, m_l1 = run_case(sc, paper_trajectory, "l1")
-    assert m.completed
     _assert_rms_below(m, 0.6, m0)
-    _assert_rms_below(m, 0.9, m_l1)
-    assert m.rate_violation_max == 0.0 and m.input_violation_max == 0.0
 
 
 def test_measurement_delay_is_part_of_the_identified_lead(paper_scenario, paper_trajectory):

@@ -8,7 +8,7 @@ controller wrapped in a :class:`~flatmpc.replan.ReplanningController`.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import numpy as np
@@ -107,32 +107,32 @@ def identified(scenario: Scenario, trajectory: Trajectory) -> Scenario:
                                nan_rate=0.0, outlier_rate=0.0)
     key = (sim.plant, lim, cs.Te, round(va, 3))
     changes: dict[str, float] = {}
-    plant: Plant | None = None         # one calm plant for both flights (each resets it)
+    plants: list[Plant] = []           # one calm plant for every flight (each resets it)
+
+    def cached(table: dict[tuple[Any, ...], float], tkey: tuple[Any, ...],
+               identify: Callable[[Plant], float]) -> float:
+        """``table[tkey]``, identified on the calm plant (made on first use) if absent."""
+        v = table.get(tkey)
+        if v is None:
+            if not plants:
+                plants.append(make_plant(scenario.with_(simulation=calm)))
+            v = table[tkey] = identify(plants[0])
+        return v
+
     k = cs.turn_gain
     if k == "identify":
-        k = _TURN_GAINS.get(key)
-        if k is None:
-            plant = make_plant(scenario.with_(simulation=calm))
-            k = _TURN_GAINS[key] = round(identify_turn_gain(plant, va, Te=cs.Te), 3)
-        changes["turn_gain"] = k
+        k = changes["turn_gain"] = cached(
+            _TURN_GAINS, key, lambda p: round(identify_turn_gain(p, va, Te=cs.Te), 3))
     if cs.response_delay_s == "identify":
         gain = float(k) if not isinstance(k, str) else 1.0
-        dkey = (*key, gain)
-        d = _DELAYS.get(dkey)
-        if d is None:
-            if plant is None:
-                plant = make_plant(scenario.with_(simulation=calm))
-            d = _DELAYS[dkey] = identify_response_delay(plant, va, gain, Te=cs.Te,
-                                                        bank=min(0.3, lim.bank),
-                                                        bank_rate=lim.bank_rate)
+        d = cached(_DELAYS, (*key, gain),
+                   lambda p: identify_response_delay(p, va, gain, Te=cs.Te,
+                                                     bank=min(0.3, lim.bank),
+                                                     bank_rate=lim.bank_rate))
         changes["response_delay_s"] = d + sim.delay_steps * cs.Te
     if cs.gust_lag_s == "identify":
-        lag = _GUST_LAGS.get(key)
-        if lag is None:
-            if plant is None:
-                plant = make_plant(scenario.with_(simulation=calm))
-            lag = _GUST_LAGS[key] = identify_gust_lag(plant, va, Te=cs.Te)
-        changes["gust_lag_s"] = lag
+        changes["gust_lag_s"] = cached(_GUST_LAGS, key,
+                                       lambda p: identify_gust_lag(p, va, Te=cs.Te))
     if cs.gust_filter_s == "auto":
         changes["gust_filter_s"] = design_gust_time_constant(scenario, trajectory, va)
     return scenario.with_(controller=dataclasses.replace(cs, **changes))
