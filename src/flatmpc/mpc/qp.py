@@ -603,9 +603,8 @@ class LinearMPC:
             np.minimum(np.maximum(us[0], lo0, out=us[0]), hi0, out=us[0])
             status = (SolverStatus.OK if st == _SOLVED else
                       SolverStatus.MAX_ITER if st == _MAX_ITER else SolverStatus.INACCURATE)
-            self._plan = us
-            self._since = 0
             out = MPCSolution(us, xs, status, time.perf_counter() - t_start, iters, stxt)
+            self.adopt_plan(out)
         else:
             out = self._fallback(dx0, x_ref, lo0, hi0, u_ref, t_start, iters, stxt)
         self.status_counts[out.status] = self.status_counts.get(out.status, 0) + 1
