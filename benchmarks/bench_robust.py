@@ -2,9 +2,11 @@
 and on the 3-DOF plant from a ring of starts off the path with several headings.
 
 Prints, per class of flights and mode, the completion rate, the median and p95 of
-``path_error_rms_m``, the worst waypoint miss, and for the starts off the path the worst
-miss of the waypoints after the capture and the median time to capture, as a Markdown
-table. The ring of starts is 50, 150 and 300 m outside the paper loop from its point at
+``path_error_rms_m``, the worst waypoint miss, for the starts off the path the worst
+miss of the waypoints after the capture and the median time to capture, and the largest
+flight p99 of the controller step, in wall clock (``solve_ms_p99``) and in the thread's
+CPU time (``step_cpu_ms_p99``, which leaves out what a shared machine gives to others),
+as a Markdown table. The ring of starts is 50, 150 and 300 m outside the paper loop from its point at
 40 s (:func:`ring_start`; the start is that far from the whole path).
 
     python benchmarks/bench_robust.py [--jobs 2] [--modes path,tracking,l1]
@@ -38,10 +40,36 @@ import numpy as np
 
 
 def _gradient_speed(sc, traj):
-    """The ``speed`` mode with its one-QP α step (``--modes speed-gradient``)."""
-    from flatmpc.mpc import PathSettings, SpeedMPC
+    """The ``speed`` mode with its one-QP α step (``--modes speed-gradient``), built as
+    ``bench_pathmpc`` builds it."""
+    from bench_pathmpc import _speed_gradient      # this script's folder is on sys.path
 
-    return SpeedMPC(traj, sc.limits, sc.controller, path=PathSettings(alpha_search="gradient"))
+    return _speed_gradient(traj, sc.limits, sc.controller)
+
+
+def _cpu_timed(mode: str, out: list[float]):
+    """A ``controller_factory`` for :func:`flatmpc.runner.run_case`: the controller of
+    ``mode``, whose every step appends the thread's CPU time it took [s] to ``out``.
+
+    The flights' ``solve_ms_*`` are wall clock, which on a shared virtual machine also
+    holds the time slices the host gives to others (steal) and the preemptions by other
+    processes; the CPU time is what the step itself computed."""
+    def factory(sc, traj):
+        from flatmpc.modes import make_controller
+
+        ctrl = _gradient_speed(sc, traj) if mode == "speed-gradient" else \
+            make_controller(mode, sc, traj)
+        inner = ctrl.step
+
+        def step(t, y):
+            c0 = time.thread_time()
+            u = inner(t, y)
+            out.append(time.thread_time() - c0)
+            return u
+
+        ctrl.step = step
+        return ctrl
+    return factory
 
 
 def _fly(case: dict) -> dict:
@@ -67,13 +95,15 @@ def _fly(case: dict) -> dict:
         if case.get("offset") is not None:
             start = ring_start(traj, case["offset"])
             heading = math.radians(case["heading"])
-        mode, factory = case["mode"], _gradient_speed if case["mode"] == "speed-gradient" else None
-        if factory is not None:
-            mode = "speed"
+        mode = "speed" if case["mode"] == "speed-gradient" else case["mode"]
+        cpu: list[float] = []
         t0 = time.perf_counter()
-        res, m = run_case(sc, traj, mode, start, heading, controller_factory=factory)
+        res, m = run_case(sc, traj, mode, start, heading,
+                          controller_factory=_cpu_timed(case["mode"], cpu))
         wall = time.perf_counter() - t0
-        extra = {}
+        cpu_ms = 1e3 * np.asarray(cpu)
+        extra = {"step_cpu_ms_median": float(np.median(cpu_ms)),
+                 "step_cpu_ms_p99": float(np.percentile(cpu_ms, 99))}
         if start is not None:
             extra.update(after_capture(traj, res, m))
     return {**case, **m.to_dict(), **extra, "wall": wall}
@@ -125,8 +155,8 @@ def after_capture(traj, res, m) -> dict:
 def _table(rows: list[dict]) -> str:
     out = ["| class | mode | flights | completed | path rms median [m] | path rms p95 [m] "
            "| worst waypoint miss [m] | worst miss after capture [m] | capture median [s] "
-           "| bank at rate limit, median [%] | step p99 max [ms] |",
-           "|---|---|---|---|---|---|---|---|---|---|---|"]
+           "| bank at rate limit, median [%] | step p99 max [ms] | step CPU p99 max [ms] |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     classes: dict[str, list[dict]] = {}
     for r in rows:
         classes.setdefault(r["class"], []).append(r)
@@ -142,7 +172,8 @@ def _table(rows: list[dict]) -> str:
                        f"| {np.median(e):.3g} | {np.percentile(e, 95):.3g} "
                        f"| {max(r['max_waypoint_miss_m'] for r in g):.3g} | {after} "
                        f"| {100 * np.median([r['bank_rate_saturation'] for r in g]):.0f} "
-                       f"| {max(r['solve_ms_p99'] for r in g):.2f} |")
+                       f"| {max(r['solve_ms_p99'] for r in g):.2f} "
+                       f"| {max(r['step_cpu_ms_p99'] for r in g):.2f} |")
     return "\n".join(out)
 
 
