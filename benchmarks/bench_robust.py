@@ -6,8 +6,8 @@ Prints, per class of flights and mode, the completion rate, the median and p95 o
 miss of the waypoints after the capture and the median time to capture, and the largest
 flight p99 of the controller step, in wall clock (``solve_ms_p99``) and in the thread's
 CPU time (``step_cpu_ms_p99``, which leaves out what a shared machine gives to others),
-as a Markdown table. The ring of starts is 50, 150 and 300 m outside the paper loop from its point at
-40 s (:func:`ring_start`; the start is that far from the whole path).
+as a Markdown table. The ring of starts is 50, 150 and 300 m outside the paper loop from
+its point at 40 s (:func:`ring_start`; the start is that far from the whole path).
 
     python benchmarks/bench_robust.py [--jobs 2] [--modes path,tracking,l1]
         [--directions 0,90,180,270] [--seeds 0] [--headings 0,90,180,270]
@@ -53,7 +53,8 @@ def _cpu_timed(mode: str, out: list[float]):
 
     The flights' ``solve_ms_*`` are wall clock, which on a shared virtual machine also
     holds the time slices the host gives to others (steal) and the preemptions by other
-    processes; the CPU time is what the step itself computed."""
+    processes; the CPU time counts only what the step's thread ran (a machine slowed by
+    its neighbours' use of caches and memory still shows in it)."""
     def factory(sc, traj):
         from flatmpc.modes import make_controller
 
