@@ -16,8 +16,9 @@ its point at 40 s (:func:`ring_start`; the start is that far from the whole path
         [--set FIELD=VALUE ...] [--out FILE.json]
 
 ``--set`` changes a field of the scenario's ``[controller]`` for every flight, e.g.
-``--set tracking_retime=2`` (the value is read as a number, or as a tuple of numbers
-with commas: ``--set Q=10,300,0.1``). ``--noise`` adds measurement noise to the 6-DOF
+``--set tracking_retime=2`` or ``--set osqp_max_iter=100`` (the value is read as a
+number, an integer where it has no decimal point, or as a tuple of numbers with commas:
+``--set Q=10,300,0.1``). ``--noise`` adds measurement noise to the 6-DOF
 flights (their class is then named "..., noise").
 
 Besides the modes of ``flatmpc simulate``, ``--modes`` takes ``speed-gradient``: the
@@ -206,10 +207,21 @@ def main() -> None:
         if not sep or not key:
             ap.error(f"--set: expected FIELD=VALUE, got {item!r}")
         try:
-            nums = tuple(float(v) for v in val.split(","))
+            nums = tuple(int(v) if v.strip().lstrip("+-").isdigit() else float(v)
+                         for v in val.split(","))     # "100" an integer, "0.5" a number
         except ValueError:
             ap.error(f"--set {key}: expected a number or numbers with commas, got {val!r}")
         controller[key] = nums[0] if len(nums) == 1 else nums
+    if controller:                         # checked once here, not in every worker
+        from flatmpc.errors import ScenarioError
+        from flatmpc.scenario import load_scenario
+
+        try:
+            dataclasses.replace(load_scenario("paper").controller, **controller)
+        except ScenarioError as e:
+            ap.error(f"--set: {e}")
+        except TypeError as e:
+            ap.error(f"--set: not a controller field ({e})")
     noise = None
     if a.noise is not None:                # parsed as `flatmpc simulate --noise`, checked
         from flatmpc.commands.simulate import parse_noise   # by the simulation settings

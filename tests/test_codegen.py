@@ -203,14 +203,17 @@ def test_generated_files(case, tmp_path):
     assert f"#define FMPC_SPL_NT {tr.spline.t.size}" in data
 
 
-def test_check_termination_setting_reaches_osqp_and_the_export(case, tmp_path):
+def test_osqp_settings_reach_osqp_and_the_export(case, tmp_path):
     from flatmpc.mpc import PathMPC
 
     sc, tr = case
-    assert PathMPC(tr, sc.limits, sc.controller).mpc._settings["check_termination"] == 10
-    c1 = dataclasses.replace(sc.controller, osqp_check_termination=1)
-    assert PathMPC(tr, sc.limits, c1).mpc._settings["check_termination"] == 1
+    st = PathMPC(tr, sc.limits, sc.controller).mpc._settings
+    assert (st["check_termination"], st["max_iter"]) == (10, 150)
+    c1 = dataclasses.replace(sc.controller, osqp_check_termination=1, osqp_max_iter=80)
+    st = PathMPC(tr, sc.limits, c1).mpc._settings
+    assert (st["check_termination"], st["max_iter"]) == (1, 80)
     proj = generate(sc.with_(controller=c1), tr, "path", tmp_path / "p")
     assert proj.manifest["osqp_check_termination"] == 1
+    assert proj.manifest["osqp_max_iter"] == 80
     with pytest.raises(ScenarioError, match="osqp_check_termination: expected an integer >= 1"):
         dataclasses.replace(sc.controller, osqp_check_termination=0)

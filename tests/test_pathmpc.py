@@ -356,3 +356,26 @@ def test_paper_flight_path_beats_tracking_and_the_far_start_converges(paper_scen
     assert np.all(np.diff(k_pass) > 0)                   # in order
     # the waypoints before the join are not flown: completed, and says so
     assert m.waypoints_skipped == int(np.sum(np.asarray(m.waypoint_miss_m) > 50.0)) >= 2
+
+
+def test_osqp_max_iter_bounds_every_qp_and_names_its_field(paper_scenario, paper_trajectory):
+    """``controller.osqp_max_iter`` is OSQP's iteration limit for every QP of the
+    controller: at 1 the steps stop at the limit (status ``MAX_ITER``, last iterate
+    applied) where the default's converge, and still fly commands within the limits; 0 is
+    refused."""
+    from flatmpc.controller import SolverStatus
+
+    with pytest.raises(ScenarioError, match="osqp_max_iter: expected an integer >= 1, got 0"):
+        dataclasses.replace(paper_scenario.controller, osqp_max_iter=0)
+    runs = {}
+    for limit in (150, 1):
+        sc = _scenario(paper_scenario, "5@90", osqp_max_iter=limit)
+        ctrl = PathMPC(paper_trajectory, sc.limits, sc.controller)
+        res, m = fly(ctrl, sc, paper_trajectory, t_end=3.0)
+        assert all(h.mpc._settings["max_iter"] == limit for h in ctrl.horizons.values())
+        assert np.isfinite(res.u).all() and m.input_violation_max == 0.0
+        runs[limit] = (res, ctrl.last_solution)
+    res1, last1 = runs[1]
+    assert last1.iterations <= 1
+    assert np.mean(res1.status == SolverStatus.MAX_ITER) > 0.5
+    assert np.mean(runs[150][0].status == SolverStatus.MAX_ITER) < 0.1

@@ -304,6 +304,14 @@ class ControllerSettings:
         on the 3-DOF paper case, where it converges in 2–9 iterations, 1 is the fastest
         (C: 14.4 µs against 37.0 µs median, 2026-12-15); ``benchmarks/bench_codegen.py``
         measures both.
+    osqp_max_iter : int
+        OSQP's iteration limit per QP, >= 1 (the exported C controller uses the same); it
+        bounds the step's worst case. At the limit the last iterate is applied
+        (:class:`~flatmpc.controller.SolverStatus` ``MAX_ITER``, counted). Default 150.
+        In moderate turbulence on the 6-DOF plant 3.8 % of the steps of the worst flight
+        reach 150, and they make the step's p99; 100 flew the ten seeds of calm air with
+        moderate turbulence at 1.88 m median against 1.87 m, with the largest flight p99
+        1.02 against 1.35 ms CPU (README, "Robust flight"; 2026-12-20).
     """
 
     Te: float = 0.01
@@ -336,6 +344,7 @@ class ControllerSettings:
     gust_lag_s: str | float = "identify"
     wind_tol: float = 0.5
     osqp_check_termination: int = 10
+    osqp_max_iter: int = 150
 
     def __post_init__(self) -> None:
         _num("controller.Te", self.Te, lo=0.0, lo_open=True)
@@ -409,6 +418,7 @@ class ControllerSettings:
         _num("controller.gust_decay_s", self.gust_decay_s, lo=0.0)
         _num("controller.wind_tol", self.wind_tol, lo=0.0)
         _int("controller.osqp_check_termination", self.osqp_check_termination, lo=1)
+        _int("controller.osqp_max_iter", self.osqp_max_iter, lo=1)
         tg = self.turn_gain
         if tg not in ("identify", "estimate"):
             if isinstance(tg, bool) or not isinstance(tg, (int, float)) or not 0.5 <= tg <= 2.0:

@@ -305,8 +305,9 @@ def generate(scenario: Scenario, trajectory: Trajectory, mode: str, out: str | P
                 "response_delay_s": float(ctrl.response_delay),
                 "gust_lag_s": float(ctrl.gust_lag),
                 "gust_filter_s": float(ctrl._estimator.gust_time_constant or 0.0),
-                "osqp_check_termination": int(mpc._settings["check_termination"]), "qp": {"variables": mpc.n_var,
-                                                                 "constraints": mpc.n_con},
+                "osqp_check_termination": int(mpc._settings["check_termination"]),
+                "osqp_max_iter": int(mpc._settings["max_iter"]),
+                "qp": {"variables": mpc.n_var, "constraints": mpc.n_con},
                 "grid": {"reference_step_s": sampler.h, "points": n_grid},
                 "start": start, "wind": [float(v) for v in wind]}
     (out / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")

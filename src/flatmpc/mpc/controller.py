@@ -140,7 +140,8 @@ class MPCController(Controller):
         if (sys_.n_x, sys_.n_u) != (3, 2):
             raise ScenarioError(f"trajectory.system: the MPC modes need the 3-state, 2-input UAV "
                                 f"model, got n_x={sys_.n_x}, n_u={sys_.n_u}")
-        osqp = {"check_termination": int(s.osqp_check_termination), **(osqp_settings or {})}
+        osqp = {"check_termination": int(s.osqp_check_termination),
+                "max_iter": int(s.osqp_max_iter), **(osqp_settings or {})}
         self.problem = Problem(sys_, limits, s, alpha_column=p.b2_form if plan.alpha_input else None,
                                osqp_settings=osqp)
         self.models = Models(trajectory, self.problem, s.wind_tol if wind_tol is None else wind_tol)
