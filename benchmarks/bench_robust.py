@@ -212,12 +212,14 @@ def main() -> None:
         except ValueError:
             ap.error(f"--set {key}: expected a number or numbers with commas, got {val!r}")
         controller[key] = nums[0] if len(nums) == 1 else nums
-    if controller:                         # checked once here, not in every worker
-        from flatmpc.errors import ScenarioError
-        from flatmpc.scenario import load_scenario
+    # --set and --noise are checked once here, on the settings every flight starts from
+    from flatmpc.errors import ScenarioError
+    from flatmpc.scenario import load_scenario
 
+    paper = load_scenario("paper")
+    if controller:
         try:
-            dataclasses.replace(load_scenario("paper").controller, **controller)
+            dataclasses.replace(paper.controller, **controller)
         except ScenarioError as e:
             ap.error(f"--set: {e}")
         except TypeError as e:
@@ -225,12 +227,10 @@ def main() -> None:
     noise = None
     if a.noise is not None:                # parsed as `flatmpc simulate --noise`, checked
         from flatmpc.commands.simulate import parse_noise   # by the simulation settings
-        from flatmpc.errors import ScenarioError
-        from flatmpc.scenario import load_scenario
 
         try:
             noise = parse_noise(a.noise)
-            dataclasses.replace(load_scenario("paper").simulation, noise_std=noise)
+            dataclasses.replace(paper.simulation, noise_std=noise)
         except ScenarioError as e:
             ap.error(str(e))
     modes = a.modes.split(",")
