@@ -34,10 +34,13 @@ import argparse
 import dataclasses
 import json
 import math
+import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
+
+from flatmpc.cli import _join_negative_values
 
 
 def _gradient_speed(sc, traj):
@@ -200,7 +203,8 @@ def main() -> None:
                          "`flatmpc simulate --noise` (default: none)")
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="a controller field for every flight (repeatable)")
-    a = ap.parse_args()
+    # `--noise -1,0,...` as the CLI reads it (argparse alone takes -1,0,... for an option)
+    a = ap.parse_args(_join_negative_values(sys.argv[1:]))
     controller = {}
     for item in a.set:
         key, sep, val = item.partition("=")

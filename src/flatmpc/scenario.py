@@ -352,19 +352,19 @@ class ControllerSettings:
         q = _vec("controller.Q", self.Q, 3)
         r = _vec("controller.R", self.R, 2)
         if np.any(q < 0):
-            raise ScenarioError(f"controller.Q: expected weights >= 0, got {list(q)}")
+            raise ScenarioError(f"controller.Q: expected weights >= 0, got {q.tolist()}")
         if np.any(r <= 0):
-            raise ScenarioError(f"controller.R: expected weights > 0 (R must be positive definite), got {list(r)}")
+            raise ScenarioError(f"controller.R: expected weights > 0 (R must be positive definite), got {r.tolist()}")
         rw = _vec("controller.rate_weight", self.rate_weight, 2)
         if np.any(rw < 0):
-            raise ScenarioError(f"controller.rate_weight: expected weights >= 0, got {list(rw)}")
+            raise ScenarioError(f"controller.rate_weight: expected weights >= 0, got {rw.tolist()}")
         object.__setattr__(self, "rate_weight", tuple(float(v) for v in rw))
         object.__setattr__(self, "Q", tuple(float(v) for v in q))
         object.__setattr__(self, "R", tuple(float(v) for v in r))
         if isinstance(self.prediction_dt, (list, tuple, np.ndarray)):
             pd = _vec("controller.prediction_dt", self.prediction_dt, self.horizon)
             if np.any(pd <= 0):
-                raise ScenarioError(f"controller.prediction_dt: expected steps > 0 s, got {list(pd)}")
+                raise ScenarioError(f"controller.prediction_dt: expected steps > 0 s, got {pd.tolist()}")
             object.__setattr__(self, "prediction_dt", tuple(float(v) for v in pd))
         elif isinstance(self.prediction_dt, str):
             if self.prediction_dt != "auto":
@@ -397,7 +397,7 @@ class ControllerSettings:
                                 f"got {self.reference_input!r}")
         ab = _vec("controller.alpha_bounds", self.alpha_bounds, 2)
         if not 0 < ab[0] <= ab[1]:
-            raise ScenarioError(f"controller.alpha_bounds: expected [lo, hi] with 0 < lo <= hi, got {list(ab)}")
+            raise ScenarioError(f"controller.alpha_bounds: expected [lo, hi] with 0 < lo <= hi, got {ab.tolist()}")
         object.__setattr__(self, "alpha_bounds", (float(ab[0]), float(ab[1])))
         _num("controller.alpha_weight", self.alpha_weight, lo=0.0)
         if not isinstance(self.adaptive_horizon, bool):
@@ -529,7 +529,7 @@ class SimulationSettings:
         if self.noise_std is not None:
             ns = _vec("simulation.noise_std", list(self.noise_std), 6)
             if np.any(ns < 0):
-                raise ScenarioError(f"simulation.noise_std: expected values >= 0, got {list(ns)}")
+                raise ScenarioError(f"simulation.noise_std: expected values >= 0, got {ns.tolist()}")
             object.__setattr__(self, "noise_std", tuple(float(v) for v in ns))
         _int("simulation.delay_steps", self.delay_steps, lo=0)
         _num("simulation.nan_rate", self.nan_rate, lo=0.0, hi=1.0)
