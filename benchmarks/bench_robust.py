@@ -6,8 +6,11 @@ Prints, per class of flights and mode, the completion rate, the median and p95 o
 miss of the waypoints after the capture and the median time to capture, and the largest
 flight p99 of the controller step, in wall clock (``solve_ms_p99``) and in the thread's
 CPU time (``step_cpu_ms_p99``, which leaves out what a shared machine gives to others),
-as a Markdown table. The ring of starts is 50, 150 and 300 m outside the paper loop from
-its point at 40 s (:func:`ring_start`; the start is that far from the whole path).
+and the largest flight p99 of the OSQP iterations of the QP a step applies
+(``qp_iterations_p99``: the step's tail in a count that the machine's speed does not
+change), as a Markdown table. The ring of starts is 50, 150 and 300 m outside the paper
+loop from its point at 40 s (:func:`ring_start`; the start is that far from the whole
+path).
 
     python benchmarks/bench_robust.py [--jobs 2] [--modes path,tracking,l1]
         [--directions 0,90,180,270] [--seeds 0] [--headings 0,90,180,270]
@@ -51,9 +54,11 @@ def _gradient_speed(sc, traj):
     return _speed_gradient(traj, sc.limits, sc.controller)
 
 
-def _cpu_timed(mode: str, out: list[float]):
+def _cpu_timed(mode: str, out: list[float], iters: list[int]):
     """A ``controller_factory`` for :func:`flatmpc.runner.run_case`: the controller of
-    ``mode``, whose every step appends the thread's CPU time it took [s] to ``out``.
+    ``mode``, whose every step appends the thread's CPU time it took [s] to ``out`` and
+    the OSQP iterations of the QP whose plan it applied to ``iters`` (an MPC mode; the
+    ``speed`` mode's probes are not counted).
 
     The flights' ``solve_ms_*`` are wall clock, which on a shared virtual machine also
     holds the time slices the host gives to others (steal) and the preemptions by other
@@ -70,6 +75,9 @@ def _cpu_timed(mode: str, out: list[float]):
             c0 = time.thread_time()
             u = inner(t, y)
             out.append(time.thread_time() - c0)
+            sol = getattr(ctrl, "last_solution", None)
+            if sol is not None:
+                iters.append(sol.iterations)
             return u
 
         ctrl.step = step
@@ -102,13 +110,17 @@ def _fly(case: dict) -> dict:
             heading = math.radians(case["heading"])
         mode = "speed" if case["mode"] == "speed-gradient" else case["mode"]
         cpu: list[float] = []
+        iters: list[int] = []
         t0 = time.perf_counter()
         res, m = run_case(sc, traj, mode, start, heading,
-                          controller_factory=_cpu_timed(case["mode"], cpu))
+                          controller_factory=_cpu_timed(case["mode"], cpu, iters))
         wall = time.perf_counter() - t0
         cpu_ms = 1e3 * np.asarray(cpu)
         extra = {"step_cpu_ms_median": float(np.median(cpu_ms)),
                  "step_cpu_ms_p99": float(np.percentile(cpu_ms, 99))}
+        if iters:               # the step's tail in a measure no machine's speed changes
+            extra.update(qp_iterations_median=float(np.median(iters)),
+                         qp_iterations_p99=float(np.percentile(iters, 99)))
         if start is not None:
             extra.update(after_capture(traj, res, m))
     return {**case, **m.to_dict(), **extra, "wall": wall}
@@ -157,11 +169,18 @@ def after_capture(traj, res, m) -> dict:
             "late_waypoints": int(late.size)}
 
 
+def _max_of(rows: list[dict], key: str) -> str:
+    """The largest ``key`` of the flights that have it (L1 has no QP), or "–"."""
+    v = [r[key] for r in rows if key in r]
+    return f"{max(v):.0f}" if v else "–"
+
+
 def _table(rows: list[dict]) -> str:
     out = ["| class | mode | flights | completed | path rms median [m] | path rms p95 [m] "
            "| worst waypoint miss [m] | worst miss after capture [m] | capture median [s] "
-           "| bank at rate limit, median [%] | step p99 max [ms] | step CPU p99 max [ms] |",
-           "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+           "| bank at rate limit, median [%] | step p99 max [ms] | step CPU p99 max [ms] "
+           "| QP iterations p99 max |",
+           "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     classes: dict[str, list[dict]] = {}
     for r in rows:
         classes.setdefault(r["class"], []).append(r)
@@ -178,7 +197,8 @@ def _table(rows: list[dict]) -> str:
                        f"| {max(r['max_waypoint_miss_m'] for r in g):.3g} | {after} "
                        f"| {100 * np.median([r['bank_rate_saturation'] for r in g]):.0f} "
                        f"| {max(r['solve_ms_p99'] for r in g):.2f} "
-                       f"| {max(r['step_cpu_ms_p99'] for r in g):.2f} |")
+                       f"| {max(r['step_cpu_ms_p99'] for r in g):.2f} "
+                       f"| {_max_of(g, 'qp_iterations_p99')} |")
     return "\n".join(out)
 
 

@@ -309,9 +309,11 @@ class ControllerSettings:
         bounds the step's worst case. At the limit the last iterate is applied
         (:class:`~flatmpc.controller.SolverStatus` ``MAX_ITER``, counted). Default 150.
         In moderate turbulence on the 6-DOF plant 3.8 % of the steps of the worst flight
-        reach 150, and they make the step's p99; 100 flew the ten seeds of calm air with
-        moderate turbulence at 1.88 m median against 1.87 m, with the largest flight p99
-        1.02 against 1.35 ms CPU (README, "Robust flight"; 2026-12-20).
+        reach 150, and they make the step's p99. Over the 6-DOF campaign 100 brings 85 %
+        of the ``path`` flights' step p99 within 1 ms against 69 % (the same machine
+        state), for up to 0.07 m more median path error (0.11 m for ``tracking`` and
+        ``speed-linear``; ``tracking`` then misses its median target in calm air with
+        moderate turbulence); README, "Robust flight", 2026-12-20.
     """
 
     Te: float = 0.01
