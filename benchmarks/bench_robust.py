@@ -25,7 +25,10 @@ number, an integer where it has no decimal point, or as a tuple of numbers with 
 flights (their class is then named "..., noise").
 
 Besides the modes of ``flatmpc simulate``, ``--modes`` takes ``speed-gradient``: the
-``speed`` mode with its one-QP α step (``PathSettings(alpha_search="gradient")``).
+``speed`` mode with its one-QP α step (``PathSettings(alpha_search="gradient")``), and
+``compiled``: the exported C controller of ``--compiled DIR`` (a project of ``flatmpc
+codegen --mode path --plant 6dof --out DIR --build``), flown on the 6-DOF grid through
+ctypes as ``flatmpc simulate --controller DIR`` flies it; its rows are "path (C)".
 
 The full grid of issue 13 (8 directions, 3 seeds) is ``--directions 0,45,90,135,180,225,270,315
 --seeds 0,1,2 --headings 0,45,90,135,180,225,270,315``.
@@ -54,11 +57,12 @@ def _gradient_speed(sc, traj):
     return _speed_gradient(traj, sc.limits, sc.controller)
 
 
-def _cpu_timed(mode: str, out: list[float], iters: list[int]):
+def _cpu_timed(mode: str, out: list[float], iters: list[int], compiled: str | None = None):
     """A ``controller_factory`` for :func:`flatmpc.runner.run_case`: the controller of
     ``mode``, whose every step appends the thread's CPU time it took [s] to ``out`` and
     the OSQP iterations of the QP whose plan it applied to ``iters`` (an MPC mode; the
-    ``speed`` mode's probes are not counted).
+    ``speed`` mode's probes are not counted). With ``compiled``, the controller is the C
+    library of that ``flatmpc codegen`` project, called through ctypes (no iterations).
 
     The flights' ``solve_ms_*`` are wall clock, which on a shared virtual machine also
     holds the time slices the host gives to others (steal) and the preemptions by other
@@ -67,8 +71,14 @@ def _cpu_timed(mode: str, out: list[float], iters: list[int]):
     def factory(sc, traj):
         from flatmpc.modes import make_controller
 
-        ctrl = _gradient_speed(sc, traj) if mode == "speed-gradient" else \
-            make_controller(mode, sc, traj)
+        if compiled is not None:
+            from flatmpc.codegen import CompiledController
+
+            ctrl = CompiledController(compiled, traj)
+        elif mode == "speed-gradient":
+            ctrl = _gradient_speed(sc, traj)
+        else:
+            ctrl = make_controller(mode, sc, traj)
         inner = ctrl.step
 
         def step(t, y):
@@ -108,12 +118,14 @@ def _fly(case: dict) -> dict:
         if case.get("offset") is not None:
             start = ring_start(traj, case["offset"])
             heading = math.radians(case["heading"])
-        mode = "speed" if case["mode"] == "speed-gradient" else case["mode"]
+        mode = case.get("run_mode") or ("speed" if case["mode"] == "speed-gradient"
+                                        else case["mode"])
         cpu: list[float] = []
         iters: list[int] = []
         t0 = time.perf_counter()
         res, m = run_case(sc, traj, mode, start, heading,
-                          controller_factory=_cpu_timed(case["mode"], cpu, iters))
+                          controller_factory=_cpu_timed(case["mode"], cpu, iters,
+                                                        case.get("compiled")))
         wall = time.perf_counter() - t0
         cpu_ms = 1e3 * np.asarray(cpu)
         extra = {"step_cpu_ms_median": float(np.median(cpu_ms)),
@@ -223,6 +235,9 @@ def main() -> None:
                          "`flatmpc simulate --noise` (default: none)")
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="a controller field for every flight (repeatable)")
+    ap.add_argument("--compiled", metavar="DIR", default=None,
+                    help="the project of `flatmpc codegen --plant 6dof` that `--modes compiled` "
+                         "flies on the 6-DOF grid (rows 'MODE (C)'; --set does not reach it)")
     # `--noise -1,0,...` as the CLI reads it (argparse alone takes -1,0,... for an option)
     a = ap.parse_args(_join_negative_values(sys.argv[1:]))
     controller = {}
@@ -237,7 +252,7 @@ def main() -> None:
             ap.error(f"--set {key}: expected a number or numbers with commas, got {val!r}")
         controller[key] = nums[0] if len(nums) == 1 else nums
     # --set and --noise are checked once here, on the settings every flight starts from
-    from flatmpc.errors import ScenarioError
+    from flatmpc.errors import FlatMPCError, ScenarioError
     from flatmpc.scenario import load_scenario
 
     paper = load_scenario("paper")
@@ -258,6 +273,18 @@ def main() -> None:
         except ScenarioError as e:
             ap.error(str(e))
     modes = a.modes.split(",")
+    compiled_mode = None
+    if ("compiled" in modes) != (a.compiled is not None):
+        ap.error("--modes compiled and --compiled DIR go together")
+    if a.compiled is not None:
+        from flatmpc.codegen import CompiledController
+
+        try:
+            compiled_mode = CompiledController.manifest_of(a.compiled)["mode"]
+        except FlatMPCError as e:
+            ap.error(f"--compiled: {e}")
+        if a.only != "6dof":
+            ap.error("--modes compiled flies the 6-DOF grid only: add --only 6dof")
     dirs = [float(v) for v in a.directions.split(",")]
     seeds = [int(v) for v in a.seeds.split(",")]
     cases = []
@@ -267,10 +294,14 @@ def main() -> None:
                 for seed in seeds:
                     for mode in modes:
                         cls = f"6dof, {speed:g} m/s, {gusts}" + (", noise" if noise else "")
-                        cases.append({"class": cls, "plant": "6dof",
-                                      "gusts": gusts, "seed": seed, "wind": speed, "from": d,
-                                      "mode": mode, "bank_rate": a.bank_rate,
-                                      "noise": noise, "controller": controller})
+                        c = {"class": cls, "plant": "6dof",
+                             "gusts": gusts, "seed": seed, "wind": speed, "from": d,
+                             "mode": mode, "bank_rate": a.bank_rate,
+                             "noise": noise, "controller": controller}
+                        if mode == "compiled":
+                            c.update(mode=f"{compiled_mode} (C)", run_mode=compiled_mode,
+                                     compiled=a.compiled, controller={})
+                        cases.append(c)
     for off in ((float(v) for v in a.offsets.split(",")) if a.only != "6dof" else ()):
         for hd in (float(v) for v in a.headings.split(",")):
             for mode in modes:
