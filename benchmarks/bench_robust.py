@@ -27,8 +27,12 @@ flights (their class is then named "..., noise").
 Besides the modes of ``flatmpc simulate``, ``--modes`` takes ``speed-gradient``: the
 ``speed`` mode with its one-QP α step (``PathSettings(alpha_search="gradient")``), and
 ``compiled``: the exported C controller of ``--compiled DIR`` (a project of ``flatmpc
-codegen --mode path --plant 6dof --out DIR --build``), flown on the 6-DOF grid through
-ctypes as ``flatmpc simulate --controller DIR`` flies it; its rows are "path (C)".
+codegen --mode path --plant 6dof --out DIR --build``), flown through ctypes as ``flatmpc
+simulate --controller DIR`` flies it; its rows are "path (C)". A project is made for one
+plant, so ``--modes compiled`` flies either the 6-DOF grid (``--only 6dof``) or the 3-DOF
+ring (``--only 3dof``, a project of ``--plant 3dof``), and refuses a project whose turn
+gain, response delay, gust lag or gust filter differ from those identified for the
+flights' plant and sensors.
 
 The full grid of issue 13 (8 directions, 3 seeds) is ``--directions 0,45,90,135,180,225,270,315
 --seeds 0,1,2 --headings 0,45,90,135,180,225,270,315``.
@@ -236,8 +240,9 @@ def main() -> None:
     ap.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                     help="a controller field for every flight (repeatable)")
     ap.add_argument("--compiled", metavar="DIR", default=None,
-                    help="the project of `flatmpc codegen --plant 6dof` that `--modes compiled` "
-                         "flies on the 6-DOF grid (rows 'MODE (C)'; --set does not reach it)")
+                    help="the project of `flatmpc codegen --plant 6dof` (or 3dof) that "
+                         "`--modes compiled` flies on that plant's flights (rows 'MODE (C)'; "
+                         "--set does not reach it)")
     # `--noise -1,0,...` as the CLI reads it (argparse alone takes -1,0,... for an option)
     a = ap.parse_args(_join_negative_values(sys.argv[1:]))
     controller = {}
@@ -279,12 +284,27 @@ def main() -> None:
     if a.compiled is not None:
         from flatmpc.codegen import CompiledController
 
+        from flatmpc.codegen import manifest_mismatches
+        from flatmpc.planner import plan
+
         try:
-            compiled_mode = CompiledController.manifest_of(a.compiled)["mode"]
+            manifest = CompiledController.manifest_of(a.compiled)
         except FlatMPCError as e:
             ap.error(f"--compiled: {e}")
-        if a.only != "6dof":
-            ap.error("--modes compiled flies the 6-DOF grid only: add --only 6dof")
+        compiled_mode = manifest["mode"]
+        if a.only == "all":
+            ap.error("--modes compiled flies the plant its project was generated for: add "
+                     "--only 6dof (the grid) or --only 3dof (the ring)")
+        # the project's identified turn gain, delay, lag and gust filter must be the flights'
+        plant = a.only
+        sim = dataclasses.replace(paper.simulation, plant=plant,
+                                  noise_std=noise if plant == "6dof" else None)
+        flight = paper.with_(simulation=sim)
+        bad = manifest_mismatches(manifest, flight,
+                                  plan(flight.mission, flight.limits, flight.planner).trajectory,
+                                  a.compiled)
+        if bad:
+            ap.error("--compiled: " + "; ".join(bad))
     dirs = [float(v) for v in a.directions.split(",")]
     seeds = [int(v) for v in a.seeds.split(",")]
     cases = []
@@ -305,10 +325,14 @@ def main() -> None:
     for off in ((float(v) for v in a.offsets.split(",")) if a.only != "6dof" else ()):
         for hd in (float(v) for v in a.headings.split(",")):
             for mode in modes:
-                cases.append({"class": f"3dof, start {off:g} m off", "plant": "3dof",
-                              "gusts": "none", "seed": 0, "wind": 0.0, "from": 0.0,
-                              "mode": mode, "offset": off, "heading": hd,
-                              "bank_rate": a.bank_rate, "controller": controller})
+                c = {"class": f"3dof, start {off:g} m off", "plant": "3dof",
+                     "gusts": "none", "seed": 0, "wind": 0.0, "from": 0.0,
+                     "mode": mode, "offset": off, "heading": hd,
+                     "bank_rate": a.bank_rate, "controller": controller}
+                if mode == "compiled":
+                    c.update(mode=f"{compiled_mode} (C)", run_mode=compiled_mode,
+                             compiled=a.compiled, controller={})
+                cases.append(c)
     t0 = time.perf_counter()
     with ProcessPoolExecutor(a.jobs) as ex:
         rows = list(ex.map(_fly, cases))

@@ -217,3 +217,20 @@ def test_osqp_settings_reach_osqp_and_the_export(case, tmp_path):
     assert proj.manifest["osqp_max_iter"] == 80
     with pytest.raises(ScenarioError, match="osqp_check_termination: expected an integer >= 1"):
         dataclasses.replace(sc.controller, osqp_check_termination=0)
+
+
+def test_manifest_mismatches_name_what_differs_from_the_flight(case):
+    from flatmpc.codegen import manifest_mismatches
+    from flatmpc.runner import identified
+
+    sc, tr = case
+    ident = identified(sc, tr).controller
+    made = {"turn_gain": ident.turn_gain, "response_delay_s": ident.response_delay_s,
+            "gust_lag_s": ident.gust_lag_s, "gust_filter_s": ident.gust_filter_s}
+    assert made["turn_gain"] == 1.0 and made["gust_lag_s"] == 0.0   # the 3-DOF plant's
+    assert manifest_mismatches(made, sc, tr) == []
+    lines = manifest_mismatches({**made, "turn_gain": 0.943, "gust_lag_s": 0.3}, sc, tr, "P")
+    assert lines == ["P was generated with the turn gain 0.943; for this flight's plant it is 1 "
+                     "(generate it for the 3dof plant and these sensors)",
+                     "P was generated with the gust lag 0.3; for this flight's plant it is 0 "
+                     "(generate it for the 3dof plant and these sensors)"]

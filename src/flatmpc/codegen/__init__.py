@@ -6,8 +6,8 @@ compiled controller through flatmpc's simulator (``flatmpc simulate --controller
 """
 
 from .build import build, find_library
-from .compiled import CompiledController
+from .compiled import CompiledController, manifest_mismatches
 from .generate import EXPORTABLE_MODES, GeneratedProject, generate, trajectory_digest
 
 __all__ = ["EXPORTABLE_MODES", "CompiledController", "GeneratedProject", "build",
-           "find_library", "generate", "trajectory_digest"]
+           "find_library", "generate", "manifest_mismatches", "trajectory_digest"]

@@ -16,7 +16,7 @@ from ..trajectory import Trajectory
 from .build import find_library
 from .generate import trajectory_digest
 
-__all__ = ["CompiledController"]
+__all__ = ["CompiledController", "manifest_mismatches"]
 
 
 class _Info(ctypes.Structure):
@@ -25,6 +25,51 @@ class _Info(ctypes.Structure):
                 ("x_ref", ctypes.c_double * 3), ("u_ref", ctypes.c_double * 2),
                 ("cell", ctypes.c_int), ("status", ctypes.c_int), ("iterations", ctypes.c_int),
                 ("rebuilds", ctypes.c_int), ("failures", ctypes.c_long)]
+
+
+#: The manifest's identified settings a flight must share: (key, name, what sets it).
+_IDENTIFIED = (("turn_gain", "turn gain", "plant"),
+               ("response_delay_s", "response delay", "plant and sensors"),
+               ("gust_lag_s", "gust lag", "plant"),
+               ("gust_filter_s", "gust filter", "sensors"))
+
+
+def manifest_mismatches(manifest: dict[str, Any], scenario: Any, trajectory: Trajectory,
+                        project: str | Path = "the project") -> list[str]:
+    """How a compiled project's identified settings differ from a flight's.
+
+    A project carries the turn gain, response delay, gust lag and gust filter identified
+    for the plant and sensors it was generated for (``flatmpc codegen --plant``); this
+    compares them with those :func:`flatmpc.runner.identified` finds for ``scenario``'s
+    plant and sensors (e.g. a project made for the 3-DOF plant flown on the 6-DOF one).
+
+    Parameters
+    ----------
+    manifest : dict
+        The project's ``manifest.json`` (:meth:`CompiledController.manifest_of`).
+    scenario : Scenario
+        The flight's scenario (its plant, sensors and controller settings).
+    trajectory : Trajectory
+        The flight's reference.
+    project : str or Path
+        The project's name in the messages.
+
+    Returns
+    -------
+    list of str
+        One sentence per setting that differs by more than 1e-9; empty when they agree.
+    """
+    from ..runner import identified
+
+    ident = identified(scenario, trajectory).controller
+    out = []
+    for key, name, of in _IDENTIFIED:
+        v, made = getattr(ident, key), manifest.get(key)
+        if isinstance(v, float) and made is not None and abs(v - float(made)) > 1e-9:
+            out.append(f"{project} was generated with the {name} {float(made):g}; for this "
+                       f"flight's {of} it is {v:.3g} (generate it for the "
+                       f"{scenario.simulation.plant} plant and these sensors)")
+    return out
 
 
 _DOUBLE6 = ctypes.c_double * 6

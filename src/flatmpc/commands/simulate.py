@@ -164,19 +164,10 @@ def run(args: argparse.Namespace) -> int:
     start, heading = parse_start(args.start) if args.start is not None else (None, None)
     traj = plan(sc.mission, sc.limits, sc.planner).trajectory.with_origin(sc.origin)
     if args.controller is not None:
-        from ..runner import identified
+        from ..codegen.compiled import manifest_mismatches
 
-        ident = identified(sc, traj).controller
-        for key, name, of in (("turn_gain", "turn gain", "plant"),
-                              ("response_delay_s", "response delay", "plant and sensors"),
-                              ("gust_lag_s", "gust lag", "plant"),
-                              ("gust_filter_s", "gust filter", "sensors")):
-            v, made = getattr(ident, key), probe.get(key)
-            if isinstance(v, float) and made is not None and abs(v - float(made)) > 1e-9:
-                print(f"flatmpc simulate: warning: {args.controller} was generated with the "
-                      f"{name} {float(made):g}; for this flight's {of} it is {v:.3g} "
-                      f"(generate it for the {sc.simulation.plant} plant and these "
-                      f"sensors)", file=sys.stderr)
+        for line in manifest_mismatches(probe, sc, traj, args.controller):
+            print(f"flatmpc simulate: warning: {line}", file=sys.stderr)
     res, met = run_case(sc, traj, args.mode, start, heading, controller_factory=factory)
     summary = {"scenario": sc.name, "mode": args.mode, "plant": sc.simulation.plant,
                "wind": sc.simulation.wind.label(), **met.to_dict()}
