@@ -296,3 +296,22 @@ def test_tracking_retime_is_validated(paper_scenario):
     for bad in (0.0, -1.0, float("nan"), True):
         with pytest.raises(ScenarioError, match="controller.tracking_retime"):
             dataclasses.replace(paper_scenario.controller, tracking_retime=bad)
+
+
+def test_speed_linear_alpha_does_not_chatter_with_a_lead(paper_scenario, paper_trajectory):
+    """With a lead, ``speed-linear`` used to move the lead's virtual time by the applied α:
+    a large α put the reference far ahead, which asked for a small α, and back — α
+    jumped between its bounds (0.5 and 1.5) at every step, on the reference in calm air
+    (the 6-DOF project's C unit test: 0.52 m off the path against ``path``'s 0.11 m).
+    The reference is sampled on the nominal grid, so the lead moves it at the nominal
+    rate (``SpeedInput.lead_alpha``). Here: the 3-DOF plant, a lead of 0.5 s."""
+    sc = _with_controller(paper_scenario, response_delay_s=0.2, gust_lag_s=0.3)
+    res, m = run_case(sc, paper_trajectory, "speed-linear")
+    lo, hi = sc.controller.alpha_bounds
+    a = res.alpha
+    assert m.completed
+    at_bound = np.mean((a <= lo + 1e-6) | (a >= hi - 1e-6))
+    assert at_bound < 0.01, at_bound                       # 2026-12-20, before: most steps
+    assert np.max(np.abs(np.diff(a))) < 0.2                # no jump from bound to bound
+    _, m_path = run_case(sc, paper_trajectory, "path")
+    _assert_rms_below(m, 1.5, m_path)

@@ -290,7 +290,7 @@ class MPCController(Controller):
         tau_plan = tau
         if self.lead > 0.0:
             x = self._lead(x, y, w, gust)
-            tau_plan = tau + self.lead * strategy.alpha * self.models.rate(tau)
+            tau_plan = tau + self.lead * strategy.lead_alpha * self.models.rate(tau)
         w_mod = hz.model_wind(w_mod, gust)
         sol, x_ref, u_ref, alpha = strategy.plan(hz, x, up, tau_plan, w_ref, w_mod)
         strategy.alpha = alpha

@@ -98,6 +98,13 @@ class PlanStrategy:
         """Start a run (α = 1)."""
         self.alpha = 1.0
 
+    @property
+    def lead_alpha(self) -> float:
+        """The speed factor of the virtual time over the controller's lead
+        (:meth:`~flatmpc.mpc.controller.MPCController._lead`): that of the reference the
+        plans follow, the applied α where α stretches the reference's timing (``speed``)."""
+        return self.alpha
+
     def next_horizon(self) -> int:
         """Stages of the next QP."""
         return self.problem.N
@@ -360,6 +367,15 @@ class SpeedInput(PlanStrategy):
         if not self.problem.settings.adaptive_horizon:
             return self.problem.N
         return self._adapted(self.alpha_plan)
+
+    @property
+    def lead_alpha(self) -> float:
+        """1: the reference is sampled on the nominal grid, and α, which only stretches
+        the vehicle's step in the prediction, moves no real time. (The applied α here made
+        a loop at the step rate: a large α put the reference far ahead, which asked for a
+        small α, and back — α jumped between its bounds at every step once the lead was
+        on.)"""
+        return 1.0
 
     def plan(self, hz: Horizon, x: np.ndarray, u_prev: np.ndarray, tau: float,
              w_ref: np.ndarray, w_mod: np.ndarray) -> PlanResult:
