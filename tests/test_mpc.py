@@ -617,3 +617,29 @@ def test_turn_gain_estimate_is_exact_on_the_model():
             psi += dt * k_true * 9.81 * np.tan(phi) / 25.0
             tg.update(np.array([0, 0, psi, 150, 25.0, phi]), dt)
         assert tg.estimate == pytest.approx(k_true, abs=0.01)
+
+
+def test_reset_restores_the_adapted_step_size(paper_scenario, paper_trajectory):
+    """OSQP adapts its step size ρ during a run; a reset restores the set-up ρ, so a run
+    after a reset solves as a new controller's first run does (the compiled controller,
+    whose state is static, flies a campaign's flights one after another)."""
+    from flatmpc.modes import make_controller
+
+    sc, tr = paper_scenario, paper_trajectory
+    z = tr.flat(np.array([tr.t0 + 40.0]))[0]
+    y_far = np.array([z[0] + 150.0, z[1], 2.0, 150.0, 20.0, 0.0])   # 150 m off: hard QPs
+    u0 = np.array([20.0, 0.0])
+
+    def first_commands(c, n=5):
+        c.reset(tr.t0, y_far, u0)
+        return np.array([c.step(tr.t0 + k * sc.controller.Te, y_far) for k in range(n)])
+
+    c = make_controller("path", sc, tr)
+    rho0 = c.mpc._rho0
+    first = first_commands(c)
+    for k in range(400):                       # the capture's QPs adapt ρ
+        c.step(tr.t0 + (5 + k) * sc.controller.Te, y_far)
+    assert c.mpc._rho() != rho0
+    again = first_commands(c)
+    # equal to rounding (the KKT factor is rebuilt for ρ; before: 7.5e-4 rad of bank apart)
+    np.testing.assert_allclose(again, first, rtol=0.0, atol=1e-10)

@@ -466,6 +466,10 @@ class LinearMPC:
                                **self._settings)
         except (ValueError, TypeError, osqp.OSQPException) as e:
             raise SolverError(f"OSQP setup failed: {e}") from None
+        core = getattr(self._solver, "_solver", None)
+        #: OSQP's step size ρ as set up (its adaptive ρ moves it; :meth:`reset` restores it)
+        self._rho0 = float(core.get_settings().rho) if hasattr(core, "get_settings") \
+            else float(self._settings.get("rho", 0.1))
         # per-step work buffers (no allocation of matrices in the hot path)
         self._A = np.full((N, nx, nx), np.nan)
         self._B = np.full((N, nx, nu), np.nan)
@@ -513,10 +517,19 @@ class LinearMPC:
 
     # --- state -------------------------------------------------------------------------------
     def reset(self) -> None:
-        """Forget the previous plan and warm start (start of a run)."""
+        """Forget the previous plan and warm start, and restore OSQP's step size ρ (start
+        of a run): a run after a reset solves as a new controller's would, whatever ρ the
+        adaptive ρ had reached in the run before."""
         self._plan: np.ndarray | None = None
         self._since = 0
         self._solver.warm_start(x=np.zeros(self.n_var), y=np.zeros(self.n_con))
+        if self._rho() != self._rho0:
+            self._solver.update_settings(rho=self._rho0)
+
+    def _rho(self) -> float:
+        """OSQP's current step size ρ."""
+        core = getattr(self._solver, "_solver", None)
+        return float(core.get_settings().rho) if hasattr(core, "get_settings") else self._rho0
 
     # --- the step ----------------------------------------------------------------------------
     def stage0_bounds(self, u_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
