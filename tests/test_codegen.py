@@ -174,10 +174,40 @@ def test_cli_simulate_with_controller(projects, capsys):
     assert "turn gain" not in err
 
 
+@needs_cc
+@pytest.mark.slow
+def test_compiled_speed_linear_equals_python(case, tmp_path):
+    """``speed-linear``: α as the QP's third input (its column B2 = dt f at the cell's
+    point, its box, (8.34) in the clock), with a lead and a turn gain k != 1 so that α
+    also scales the lead's virtual time and the bank map is on."""
+    sc, tr = case
+    sc = sc.with_(controller=dataclasses.replace(sc.controller, turn_gain=0.95,
+                                                 response_delay_s=0.2, gust_lag_s=0.1))
+    proj = generate(sc, tr, "speed-linear", tmp_path / "sl")
+    assert proj.manifest["mode"] == "speed-linear"
+    assert proj.manifest["qp"]["variables"] == sc.controller.horizon * 6     # 3 states, 3 inputs
+    build(proj.path)
+    res_py, m_py = run_case(sc, tr, "speed-linear")
+    res_c, m_c = run_case(sc, tr, "speed-linear",
+                          controller_factory=lambda s, t: CompiledController(proj.path, t))
+    assert m_c.completed and m_py.completed and m_c.solver_failures == 0
+    n = min(res_py.u.shape[0], res_c.u.shape[0])
+    assert n > 10000
+    assert np.nanstd(res_py.alpha[:n]) > 1e-4                    # α moves: it is planned
+    assert np.max(np.abs(res_py.alpha[:n] - res_c.alpha[:n])) < 1e-6
+    assert np.max(np.abs(res_py.u[:n] - res_c.u[:n])) < 1e-6      # the commands, step by step
+    for k in COMPARED:
+        assert abs(getattr(m_c, k) - getattr(m_py, k)) <= 1e-4, k
+
+
 def test_generate_refuses_what_it_cannot_export(case, tmp_path):
     sc, tr = case
     with pytest.raises(ScenarioError, match="--mode: the C export supports tracking, path"):
         generate(sc, tr, "speed", tmp_path / "a")
+    ah = sc.with_(controller=dataclasses.replace(sc.controller, adaptive_horizon=True))
+    with pytest.raises(ScenarioError, match="controller.adaptive_horizon: the C export of "
+                                            "speed-linear flies the fixed horizon only"):
+        generate(ah, tr, "speed-linear", tmp_path / "h")
     tv = sc.with_(controller=dataclasses.replace(sc.controller, model="time-varying"))
     with pytest.raises(ScenarioError, match="controller.model: the C export supports 'single'"):
         generate(tv, tr, "path", tmp_path / "b")

@@ -14,7 +14,7 @@ from ..controller import Controller, StepInfo
 from ..errors import CodegenError
 from ..trajectory import Trajectory
 from .build import find_library
-from .generate import trajectory_digest
+from .generate import EXPORTABLE_MODES, trajectory_digest
 
 __all__ = ["CompiledController", "manifest_mismatches"]
 
@@ -24,7 +24,8 @@ class _Info(ctypes.Structure):
                 ("path_distance", ctypes.c_double), ("wind", ctypes.c_double * 2),
                 ("x_ref", ctypes.c_double * 3), ("u_ref", ctypes.c_double * 2),
                 ("cell", ctypes.c_int), ("status", ctypes.c_int), ("iterations", ctypes.c_int),
-                ("rebuilds", ctypes.c_int), ("failures", ctypes.c_long)]
+                ("rebuilds", ctypes.c_int), ("failures", ctypes.c_long),
+                ("alpha", ctypes.c_double)]
 
 
 #: The manifest's identified settings a flight must share: (key, name, what sets it).
@@ -123,7 +124,7 @@ class CompiledController(Controller):
         except (OSError, ValueError):
             raise CodegenError(f"--controller: {str(p)!r} is not a project written by "
                                f"`flatmpc codegen` (no readable manifest.json)") from None
-        if not isinstance(m, dict) or m.get("mode") not in ("tracking", "path"):
+        if not isinstance(m, dict) or m.get("mode") not in EXPORTABLE_MODES:
             raise CodegenError(f"--controller: {str(mf)!r} names no exported mode")
         return m
 
@@ -178,7 +179,7 @@ class CompiledController(Controller):
         solve_s = time.perf_counter() - t_start
         i = self._info
         self._wind = np.array(i.wind[:])
-        self.info = StepInfo(tau=i.tau, tau_c=i.tau_c, alpha=1.0, cell=i.cell, solve_s=solve_s,
+        self.info = StepInfo(tau=i.tau, tau_c=i.tau_c, alpha=i.alpha, cell=i.cell, solve_s=solve_s,
                              status=int(status), horizon=int(self.manifest["horizon"]))
         rec = {"wind_estimate": self._wind, "x_ref_used": np.array(i.x_ref[:]),
                "u_ref_used": np.array(i.u_ref[:])}

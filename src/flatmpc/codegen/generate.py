@@ -47,7 +47,7 @@ from ..trajectory import Trajectory
 __all__ = ["EXPORTABLE_MODES", "GeneratedProject", "generate", "trajectory_digest"]
 
 #: Modes the generator exports.
-EXPORTABLE_MODES = ("tracking", "path")
+EXPORTABLE_MODES = ("tracking", "path", "speed-linear")
 
 _TEMPLATES = ("flatmpc_controller.c", "flatmpc_controller.h", "flatmpc_bench.c",
               "flatmpc_test.c", "CMakeLists.txt")
@@ -106,6 +106,9 @@ def _check_supported(scenario: Scenario, mode: str) -> None:
     if isinstance(c.gust_lag_s, str):
         raise ScenarioError(f"controller.gust_lag_s: the C export needs a fixed lag (a number, "
                             f"or 'identify' resolved first), got {c.gust_lag_s!r}")
+    if mode == "speed-linear" and c.adaptive_horizon:
+        raise ScenarioError("controller.adaptive_horizon: the C export of speed-linear flies "
+                            "the fixed horizon only, got true")
     if scenario.events or scenario.moving_target is not None:
         raise ScenarioError("events: the C export flies one reference; this scenario replans")
 
@@ -136,7 +139,7 @@ def generate(scenario: Scenario, trajectory: Trajectory, mode: str, out: str | P
         delay, gust lag, gust filter) are resolved first (:func:`~flatmpc.runner.identified`).
     trajectory : Trajectory
         The planned reference (3-DOF UAV flat system).
-    mode : {"tracking", "path"}
+    mode : {"tracking", "path", "speed-linear"}
     out : path
         The project's directory (created; an existing non-empty directory needs ``force``).
     force : bool
@@ -166,9 +169,12 @@ def generate(scenario: Scenario, trajectory: Trajectory, mode: str, out: str | P
     lim = scenario.limits
     sys_ = trajectory.system
     N = ctrl.N
-    if (mpc.n_x, mpc.n_u) != (3, 2) or mpc._soft_idx.size or mpc._rate_idx.size != 2:
-        raise ScenarioError("controller: the C export needs the 3-state, 2-input QP with "
-                            "both inputs rate-limited and no state box")
+    n_q = 3 if mode == "speed-linear" else 2          # the QP's inputs: (v_a, Φ[, α])
+    if ((mpc.n_x, mpc.n_u) != (3, n_q) or mpc._soft_idx.size
+            or mpc._rate_idx.tolist() != [0, 1] or np.any(mpc._s1[2:] != 0.0)):
+        raise ScenarioError("controller: the C export needs the 3-state QP of (v_a, Φ) (and α "
+                            "without a rate limit or rate weight), both rate-limited, and no "
+                            "state box")
     hz = ctrl.horizons[N]
     h = hz.h
     dts = sorted(models.tables)
@@ -238,7 +244,8 @@ def generate(scenario: Scenario, trajectory: Trajectory, mode: str, out: str | P
                                        else np.zeros(N))),
         ("double", "fmpc_Q", prob.Q), ("double", "fmpc_R", prob.R),
         ("double", "fmpc_u_min", u_min), ("double", "fmpc_u_max", u_max),
-        ("double", "fmpc_du_first", du_first), ("double", "fmpc_du_stage", du_stage),
+        ("double", "fmpc_du_first", du_first),
+        ("double", "fmpc_du_stage", np.asarray(du_stage, float).reshape(N - 1, n_q)[:, :2]),
         ("double", "fmpc_lim_u_min", lim.u_min), ("double", "fmpc_lim_u_max", lim.u_max),
         ("double", "fmpc_s1", mpc._s1), ("double", "fmpc_stage_ends", mpc._stage_ends),
         ("int", "fmpc_posA", mpc._posA), ("int", "fmpc_posB", mpc._posB),
@@ -253,7 +260,7 @@ def generate(scenario: Scenario, trajectory: Trajectory, mode: str, out: str | P
     ]
     n_grid = sampler.n
     n_cp = cp._n if cp else 2
-    sizes = {"FMPC_NX": 3, "FMPC_NU": 2, "FMPC_N": N, "FMPC_SPL_K": k, "FMPC_SPL_NT": nt,
+    sizes = {"FMPC_NX": 3, "FMPC_NU": 2, "FMPC_NQ": n_q, "FMPC_ALPHA": int(n_q == 3), "FMPC_N": N, "FMPC_SPL_K": k, "FMPC_SPL_NT": nt,
              "FMPC_SPL_NC": nc, "FMPC_GRID_N": n_grid, "FMPC_CP_N": n_cp,
              "FMPC_NLIN": table.n_lin, "FMPC_NTAB": len(dts), "FMPC_NVAR": mpc.n_var,
              "FMPC_NCON": mpc.n_con, "FMPC_NPX": mpc._Px.size, "FMPC_NAX": mpc._Ax.size,

@@ -31,6 +31,7 @@
 #define NX FMPC_NX
 #define NU FMPC_NU
 #define N FMPC_N
+#define NQ FMPC_NQ     /* the QP's inputs of a stage: (v_a, Phi), and alpha in speed-linear */
 #define NF 6
 #define TWO_PI 6.283185307179586
 #define PI 3.141592653589793
@@ -681,14 +682,14 @@ static double clock_reset(double t0, const double y0[6]) {
 
 static double clamp_tau(double tau) { return dmin(dmax(tau, fmpc_t0), fmpc_tf); }
 
-static double clock_advance(const double y[6], double dt) {
+static double clock_advance(const double y[6], double dt, double alpha) {
     if (!(dt > 0.0)) return ck.tau;
     if (!fmpc_clock_retimed) {
         ck.tau = timing_advance(ck.tau, dt);
         return ck.tau;
     } else {
         double prev = ck.tau, thr = fmpc_retime_threshold;
-        double rate = thr > 0.0 ? timing_rate(prev) : 1.0;
+        double rate = thr > 0.0 ? alpha * timing_rate(prev) : alpha;   /* (8.34) */
         double pred = dmin(prev + rate * fmpc_Te, fmpc_tf), lo;
         if (thr > 0.0) {
             double z[2], d;
@@ -721,9 +722,11 @@ static void clock_shown(const double y[6], double x[3]) {
 static OSQPFloat q_l[FMPC_NCON], q_u[FMPC_NCON], q_q[FMPC_NVAR], q_Px[FMPC_NPX], q_Ax[FMPC_NAX];
 static OSQPFloat q_zx[FMPC_NVAR], q_zy[FMPC_NCON];
 static double m_A[N][3][3], m_B[N][3][2], m_P[3][3], m_Q[3][3], m_c[N][3];
-static double plan_u[N][2];
+static double m_B2[N][3];          /* alpha's column (speed-linear): dt f(x^j, u^j, w)      */
+static double plan_u[N][2], plan_alpha[N];
 static int have_plan, since, cell = -1, cell_key = -1, fail_next = 0;
 static long failures;
+static OSQPFloat rho0;             /* OSQP's step size as generated (its adaptive rho moves it) */
 
 static void qp_reset(void) {
     have_plan = 0;
@@ -733,6 +736,8 @@ static void qp_reset(void) {
     memset(q_zx, 0, sizeof q_zx);
     memset(q_zy, 0, sizeof q_zy);
     osqp_warm_start(&fmpc_solver, q_zx, q_zy);
+    /* a flight after a reset solves as the first one did, whatever rho the last reached */
+    if (fmpc_solver.settings->rho != rho0) osqp_update_rho(&fmpc_solver, rho0);
 }
 
 /* the stage weight of cell j (flatmpc.mpc.Models.stage_weights): diag(Q), or with
@@ -757,7 +762,7 @@ static void stage_weight(int j, double Qs[3][3]) {
 /* the stages' models of a cell, their weight and the terminal weight; returns whether the
  * models changed (*P_changed: whether a weight did) */
 static int select_models(const double x[3], const double up[2], int *P_changed) {
-    int j = select_cell(x, up), k;
+    int j = select_cell(x, up), k, i;
     double Qs[3][3];
     *P_changed = 0;
     if (cell >= 0 && cell_key == rebuilds && cell == j) return 0;
@@ -767,6 +772,13 @@ static int select_models(const double x[3], const double up[2], int *P_changed) 
         const table_t *T = &tabs[fmpc_stage_tab[k]];
         memcpy(m_A[k], T->A[j], sizeof m_A[k]);
         memcpy(m_B[k], T->B[j], sizeof m_B[k]);
+    }
+    if (FMPC_ALPHA) {   /* B2 = dt f(x^j, u^j, w) at the cell's point and the tables' wind
+                           (the Taylor form of (8.29), flatmpc.varsampling.alpha_linearization) */
+        double f[3];
+        dyn(tabs[0].x[j], tabs[0].u[j], tab_wind, f);
+        for (k = 0; k < N; ++k)
+            for (i = 0; i < 3; ++i) m_B2[k][i] = f[i] * fmpc_stage_h[k];
     }
     stage_weight(j, Qs);
     if (fmpc_path_frame && memcmp(Qs, m_Q, sizeof m_Q) != 0) {
@@ -792,6 +804,7 @@ static int select_models(const double x[3], const double up[2], int *P_changed) 
 static struct {
     int ready;
     double u_prev[2], t_prev;
+    double alpha;          /* the speed factor of the last step (1 unless speed-linear) */
     fmpc_info info;
 } st;
 static double xr[N + 1][3], ur[N + 1][2], wmod[N][2];
@@ -816,6 +829,7 @@ int fmpc_init(void) {
     memcpy(q_l, fmpc_l0, sizeof q_l);
     memcpy(q_u, fmpc_u0, sizeof q_u);
     memcpy(q_q, fmpc_q0, sizeof q_q);
+    rho0 = fmpc_solver.settings->rho;
     st.ready = 1;
     st.info.status = FMPC_NOT_INITIALISED;
     return 0;
@@ -836,7 +850,9 @@ int fmpc_reset(double t0, const double y0[6], const double u0[2]) {
     failures = 0;
     clock_reset(t0, y0);
     st.t_prev = t0;
+    st.alpha = 1.0;
     memset(&st.info, 0, sizeof st.info);
+    st.info.alpha = 1.0;
     st.info.tau = ck.tau;
     st.info.tau_c = ck.tau_c;
     st.info.cell = -1;
@@ -868,8 +884,8 @@ static void lead(double x[3], const double y[6], const double wc[2]) {
 }
 
 int fmpc_step(double t, const double y[6], double u[2]) {
-    double dt, w[2], gust[2], wm[2], up[2], tau, tau_plan, t_tau, x[3], dx0[3], lo0[2], hi0[2],
-        upc[2];
+    double dt, w[2], gust[2], wm[2], up[NQ], tau, tau_plan, t_tau, x[3], dx0[3], lo0[NQ],
+        hi0[NQ], upc[NQ], alpha = 1.0;
     int i, k, changed, P_changed, status, osqp_st;
     const int r_dyn = fmpc_r_dyn, r_box = fmpc_r_box, r_rate = fmpc_r_rate;
     if (!st.ready) return FMPC_NOT_INITIALISED;
@@ -896,8 +912,9 @@ int fmpc_step(double t, const double y[6], double u[2]) {
     }
     up[0] = st.u_prev[0];
     up[1] = to_plan(st.u_prev[1]);
+    if (NQ > 2) up[NQ - 1] = st.alpha;
     /* 2. clock and the state shown to the QP */
-    tau = clock_advance(y, dt);
+    tau = clock_advance(y, dt, st.alpha);
     clock_shown(y, x);
     tau_plan = tau;
     if (fmpc_lead > 0.0) {   /* plan from the state as far ahead as the vehicle answers */
@@ -905,7 +922,7 @@ int fmpc_step(double t, const double y[6], double u[2]) {
         wc[0] = w[0] + gust[0];
         wc[1] = w[1] + gust[1];
         lead(x, y, wc);
-        tau_plan = tau + fmpc_lead * timing_rate(tau);
+        tau_plan = tau + fmpc_lead * timing_rate(tau);   /* the exported modes' lead_alpha is 1 */
     }
     /* 3. the reference of the stages, at the wind-feasible rate */
     t_tau = interp(tau_plan, g_tau, tm_t, GN);
@@ -935,7 +952,10 @@ int fmpc_step(double t, const double y[6], double u[2]) {
         for (k = 0; k < N - 1; ++k)
             for (a = 0; a < 9; ++a) q_Ax[fmpc_posA[k * 9 + a]] = -m_A[k + 1][a / 3][a % 3];
         for (k = 0; k < N; ++k)
-            for (a = 0; a < 6; ++a) q_Ax[fmpc_posB[k * 6 + a]] = -m_B[k][a / 2][a % 2];
+            for (a = 0; a < 3 * NQ; ++a) {
+                int r = a / NQ, c = a % NQ;
+                q_Ax[fmpc_posB[k * 3 * NQ + a]] = c < 2 ? -m_B[k][r][c] : -m_B2[k][r];
+            }
     }
     if (P_changed) {
         for (i = 0; i < 6; ++i)
@@ -955,16 +975,18 @@ int fmpc_step(double t, const double y[6], double u[2]) {
             q_l[r_dyn + 3 * k + i] = q_u[r_dyn + 3 * k + i] = v;
         }
     for (k = 0; k < N; ++k)
-        for (i = 0; i < 2; ++i) {
-            q_l[r_box + 2 * k + i] = fmpc_u_min[i] - ur[k][i];
-            q_u[r_box + 2 * k + i] = fmpc_u_max[i] - ur[k][i];
+        for (i = 0; i < NQ; ++i) {          /* alpha's reference is 1 */
+            double ref = i < 2 ? ur[k][i] : 1.0;
+            q_l[r_box + NQ * k + i] = fmpc_u_min[i] - ref;
+            q_u[r_box + NQ * k + i] = fmpc_u_max[i] - ref;
         }
-    for (i = 0; i < 2; ++i) {
+    for (i = 0; i < NQ; ++i) {
+        double ref = i < 2 ? ur[0][i] : 1.0;
         upc[i] = dmin(dmax(up[i], fmpc_u_min[i]), fmpc_u_max[i]);
         lo0[i] = dmax(fmpc_u_min[i], upc[i] - fmpc_du_first[i]);
         hi0[i] = dmin(fmpc_u_max[i], upc[i] + fmpc_du_first[i]);
-        q_l[r_box + i] = lo0[i] - ur[0][i];
-        q_u[r_box + i] = hi0[i] - ur[0][i];
+        q_l[r_box + i] = lo0[i] - ref;
+        q_u[r_box + i] = hi0[i] - ref;
     }
     for (k = 0; k < N - 1; ++k)
         for (i = 0; i < 2; ++i) {
@@ -992,11 +1014,15 @@ int fmpc_step(double t, const double y[6], double u[2]) {
     if (osqp_st == OSQP_SOLVED || osqp_st == OSQP_SOLVED_INACCURATE || osqp_st == OSQP_MAX_ITER_REACHED) {
         const OSQPFloat *s = fmpc_solver.solution->x;
         int ok = 1;
-        for (i = 0; i < N * 5; ++i) if (!isfinite(s[i])) { ok = 0; break; }
+        for (i = 0; i < N * (3 + NQ); ++i) if (!isfinite(s[i])) { ok = 0; break; }
         if (ok) {
-            for (k = 0; k < N; ++k)
-                for (i = 0; i < 2; ++i) plan_u[k][i] = ur[k][i] + s[N * 3 + 2 * k + i];
+            for (k = 0; k < N; ++k) {
+                for (i = 0; i < 2; ++i) plan_u[k][i] = ur[k][i] + s[N * 3 + NQ * k + i];
+                plan_alpha[k] = NQ > 2 ? 1.0 + s[N * 3 + NQ * k + NQ - 1] : 1.0;
+            }
             for (i = 0; i < 2; ++i) plan_u[0][i] = dmin(dmax(plan_u[0][i], lo0[i]), hi0[i]);
+            if (NQ > 2) plan_alpha[0] = dmin(dmax(plan_alpha[0], lo0[NQ - 1]), hi0[NQ - 1]);
+            alpha = plan_alpha[0];
             have_plan = 1;
             since = 0;
             status = osqp_st == OSQP_SOLVED ? FMPC_OK
@@ -1013,13 +1039,18 @@ int fmpc_step(double t, const double y[6], double u[2]) {
         if (have_plan && s_idx < N) {
             u[0] = plan_u[s_idx][0];
             u[1] = plan_u[s_idx][1];
+            alpha = plan_alpha[s_idx];
             status = FMPC_FALLBACK_SHIFT;
         } else {
             u[0] = ur[0][0];
             u[1] = ur[0][1];
+            alpha = 1.0;
             status = FMPC_FALLBACK_REF;
         }
         for (i = 0; i < 2; ++i) u[i] = dmin(dmax(dmin(dmax(u[i], fmpc_u_min[i]), fmpc_u_max[i]), lo0[i]), hi0[i]);
+        if (NQ > 2)
+            alpha = dmin(dmax(dmin(dmax(alpha, fmpc_u_min[NQ - 1]), fmpc_u_max[NQ - 1]),
+                              lo0[NQ - 1]), hi0[NQ - 1]);
         memset(q_zx, 0, sizeof q_zx);
         memset(q_zy, 0, sizeof q_zy);
         osqp_warm_start(&fmpc_solver, q_zx, q_zy);
@@ -1033,6 +1064,8 @@ int fmpc_step(double t, const double y[6], double u[2]) {
     }
     st.u_prev[0] = u[0];
     st.u_prev[1] = u[1];
+    st.alpha = alpha;
+    st.info.alpha = alpha;
     st.info.tau = tau;
     st.info.tau_c = ck.tau_c;
     st.info.path_distance = ck.distance;

@@ -43,6 +43,7 @@ typedef struct {
     int iterations;        /* OSQP iterations                                           */
     int rebuilds;          /* linearization-table rebuilds for a new wind so far        */
     long failures;         /* steps without a usable QP solution so far                 */
+    double alpha;          /* speed factor applied (speed-linear's first stage; else 1)  */
 } fmpc_info;
 
 /* Builds the reference tables and the linearization tables; returns 0. */
@@ -58,7 +59,7 @@ int fmpc_step(double t, const double y[6], double u[2]);
 /* What the last step did. */
 const fmpc_info *fmpc_last_info(void);
 
-/* The mode this controller was generated for ("tracking" or "path"). */
+/* The mode this controller was generated for ("tracking", "path" or "speed-linear"). */
 const char *fmpc_mode(void);
 
 /* Test hook: the next n solves are treated as failed (the fallback runs), n >= 0. */
