@@ -92,6 +92,10 @@ def test_compiled_controller_equals_python_on_6dof_in_turbulence(case, tmp_path)
     assert proj.manifest["response_delay_s"] == pytest.approx(0.2)
     assert proj.manifest["gust_lag_s"] == pytest.approx(0.3)
     build(proj.path)
+    # its own unit test passes: the test plant turns with the lead's delay (before, every
+    # 6-DOF project failed it, measuring 12 m to the led reference point)
+    r = subprocess.run([str(proj.path / "build" / "flatmpc_test")], capture_output=True, text=True)
+    assert r.returncode == 0 and "FAIL" not in r.stdout, r.stdout
     res_py, m_py = run_case(sc, tr, "path")
     res_c, m_c = run_case(sc, tr, "path",
                           controller_factory=lambda s, t: CompiledController(proj.path, t))
@@ -187,6 +191,8 @@ def test_compiled_speed_linear_equals_python(case, tmp_path):
     assert proj.manifest["mode"] == "speed-linear"
     assert proj.manifest["qp"]["variables"] == sc.controller.horizon * 6     # 3 states, 3 inputs
     build(proj.path)
+    r = subprocess.run([str(proj.path / "build" / "flatmpc_test")], capture_output=True, text=True)
+    assert r.returncode == 0 and "FAIL" not in r.stdout, r.stdout
     res_py, m_py = run_case(sc, tr, "speed-linear")
     res_c, m_c = run_case(sc, tr, "speed-linear",
                           controller_factory=lambda s, t: CompiledController(proj.path, t))
