@@ -1,4 +1,5 @@
-"""Embedded C export of the ``tracking`` and ``path`` controllers (``flatmpc codegen``).
+"""Embedded C export of the ``tracking``, ``path`` and ``speed-linear`` controllers
+(``flatmpc codegen``).
 
 :func:`generate` writes a self-contained CMake project (:mod:`flatmpc.codegen.generate`
 describes its files); :func:`build` compiles it; :class:`CompiledController` flies the

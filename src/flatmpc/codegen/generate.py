@@ -1,4 +1,5 @@
-"""Write a self-contained C project of the ``tracking`` or ``path`` controller of a scenario.
+"""Write a self-contained C project of the ``tracking``, ``path`` or ``speed-linear``
+controller of a scenario.
 
 The generator reads the one problem description every MPC mode shares
 (:class:`~flatmpc.mpc.horizon.Problem`, built by the mode's Python controller) and writes:
@@ -21,10 +22,12 @@ The generator reads the one problem description every MPC mode shares
 ``manifest.json``
     What was generated: mode, scenario, reference, sizes, flatmpc's and OSQP's versions.
 
-Which controllers export: ``tracking`` and ``path`` with the default problem (wind-aware,
-wind-feasibly timed reference; RK4 models expanded about the reference; one Voronoi
-cell per horizon; Riccati or zero terminal cost; a fixed turn-rate gain). Anything else
-is refused with a :class:`~flatmpc.errors.ScenarioError` that names the setting.
+Which controllers export: ``tracking``, ``path`` and ``speed-linear`` with the default
+problem (wind-aware, wind-feasibly timed reference; RK4 models expanded about the
+reference; one Voronoi cell per horizon; Riccati or zero terminal cost; a fixed
+turn-rate gain; for ``speed-linear`` α as the QP's third input with its column in the
+Taylor form, on the fixed horizon). Anything else is refused with a
+:class:`~flatmpc.errors.ScenarioError` that names the setting.
 """
 
 from __future__ import annotations

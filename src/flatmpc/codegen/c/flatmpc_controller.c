@@ -1,6 +1,7 @@
 /*
  * flatmpc exported controller (C99): one step of flatmpc.mpc.MPCController in the
- * `tracking` or `path` mode, with OSQP's generated solver for the QP.
+ * `tracking`, `path` or `speed-linear` mode, with OSQP's generated solver for the QP
+ * (speed-linear: alpha as the QP's third input, flatmpc.mpc.plans.SpeedInput).
  *
  * The numbers of the scenario (spline, limits, weights, the QP's structure) are in the
  * generated flatmpc_data.c; this file is the same for every scenario. Every buffer is
