@@ -263,8 +263,9 @@ def generate(scenario: Scenario, trajectory: Trajectory, mode: str, out: str | P
     ]
     n_grid = sampler.n
     n_cp = cp._n if cp else 2
-    sizes = {"FMPC_NX": 3, "FMPC_NU": 2, "FMPC_NQ": n_q, "FMPC_ALPHA": int(n_q == 3), "FMPC_N": N, "FMPC_SPL_K": k, "FMPC_SPL_NT": nt,
-             "FMPC_SPL_NC": nc, "FMPC_GRID_N": n_grid, "FMPC_CP_N": n_cp,
+    sizes = {"FMPC_NX": 3, "FMPC_NU": 2, "FMPC_NQ": n_q, "FMPC_ALPHA": int(n_q == 3),
+             "FMPC_N": N, "FMPC_SPL_K": k, "FMPC_SPL_NT": nt, "FMPC_SPL_NC": nc,
+             "FMPC_GRID_N": n_grid, "FMPC_CP_N": n_cp,
              "FMPC_NLIN": table.n_lin, "FMPC_NTAB": len(dts), "FMPC_NVAR": mpc.n_var,
              "FMPC_NCON": mpc.n_con, "FMPC_NPX": mpc._Px.size, "FMPC_NAX": mpc._Ax.size,
              "FMPC_NQS": mpc._q_stage_i.size}

@@ -371,10 +371,9 @@ class SpeedInput(PlanStrategy):
     @property
     def lead_alpha(self) -> float:
         """1: the reference is sampled on the nominal grid, and α, which only stretches
-        the vehicle's step in the prediction, moves no real time. (The applied α here made
-        a loop at the step rate: a large α put the reference far ahead, which asked for a
-        small α, and back — α jumped between its bounds at every step once the lead was
-        on.)"""
+        the vehicle's step in the prediction, moves no real time."""
+        # The applied α here made a loop at the step rate (a large α put the reference far
+        # ahead, which asked for a small α, and back): α jumped between its bounds.
         return 1.0
 
     def plan(self, hz: Horizon, x: np.ndarray, u_prev: np.ndarray, tau: float,
