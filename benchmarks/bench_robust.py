@@ -282,9 +282,7 @@ def main() -> None:
     if ("compiled" in modes) != (a.compiled is not None):
         ap.error("--modes compiled and --compiled DIR go together")
     if a.compiled is not None:
-        from flatmpc.codegen import CompiledController
-
-        from flatmpc.codegen import manifest_mismatches
+        from flatmpc.codegen import CompiledController, manifest_mismatches
         from flatmpc.planner import plan
 
         try:
@@ -314,25 +312,21 @@ def main() -> None:
                 for seed in seeds:
                     for mode in modes:
                         cls = f"6dof, {speed:g} m/s, {gusts}" + (", noise" if noise else "")
-                        c = {"class": cls, "plant": "6dof",
-                             "gusts": gusts, "seed": seed, "wind": speed, "from": d,
-                             "mode": mode, "bank_rate": a.bank_rate,
-                             "noise": noise, "controller": controller}
-                        if mode == "compiled":
-                            c.update(mode=f"{compiled_mode} (C)", run_mode=compiled_mode,
-                                     compiled=a.compiled, controller={})
-                        cases.append(c)
+                        cases.append({"class": cls, "plant": "6dof",
+                                      "gusts": gusts, "seed": seed, "wind": speed, "from": d,
+                                      "mode": mode, "bank_rate": a.bank_rate,
+                                      "noise": noise, "controller": controller})
     for off in ((float(v) for v in a.offsets.split(",")) if a.only != "6dof" else ()):
         for hd in (float(v) for v in a.headings.split(",")):
             for mode in modes:
-                c = {"class": f"3dof, start {off:g} m off", "plant": "3dof",
-                     "gusts": "none", "seed": 0, "wind": 0.0, "from": 0.0,
-                     "mode": mode, "offset": off, "heading": hd,
-                     "bank_rate": a.bank_rate, "controller": controller}
-                if mode == "compiled":
-                    c.update(mode=f"{compiled_mode} (C)", run_mode=compiled_mode,
-                             compiled=a.compiled, controller={})
-                cases.append(c)
+                cases.append({"class": f"3dof, start {off:g} m off", "plant": "3dof",
+                              "gusts": "none", "seed": 0, "wind": 0.0, "from": 0.0,
+                              "mode": mode, "offset": off, "heading": hd,
+                              "bank_rate": a.bank_rate, "controller": controller})
+    for c in cases:                # the C rows: the project's mode, through its library
+        if c["mode"] == "compiled":
+            c.update(mode=f"{compiled_mode} (C)", run_mode=compiled_mode, compiled=a.compiled,
+                     controller={})
     t0 = time.perf_counter()
     with ProcessPoolExecutor(a.jobs) as ex:
         rows = list(ex.map(_fly, cases))

@@ -31,6 +31,23 @@ COMPARED = ("path_error_rms_m", "path_error_max_m", "tracking_error_rms_m",
             "max_waypoint_miss_m")
 
 
+def fly_python_and_c(sc, tr, mode, project):
+    """The flight of ``sc`` in ``mode`` by the Python controller and by the compiled one of
+    ``project``: ``(res_py, m_py, res_c, m_c)``."""
+    res_py, m_py = run_case(sc, tr, mode)
+    res_c, m_c = run_case(sc, tr, mode,
+                          controller_factory=lambda s, t: CompiledController(project, t))
+    return res_py, m_py, res_c, m_c
+
+
+def unit_test_output(project):
+    """The output of ``project``'s own unit test (``flatmpc_test``), which must pass."""
+    r = subprocess.run([str(Path(project) / "build" / "flatmpc_test")], capture_output=True,
+                       text=True)
+    assert r.returncode == 0 and "FAIL" not in r.stdout, r.stdout
+    return r.stdout
+
+
 @pytest.fixture(scope="module")
 def case():
     sc = load_scenario("paper")
@@ -58,9 +75,7 @@ def projects(case, tmp_path_factory):
 @pytest.mark.parametrize("mode", ["tracking", "path"])
 def test_compiled_controller_equals_python(case, projects, mode):
     sc, tr = case
-    res_py, m_py = run_case(sc, tr, mode)
-    res_c, m_c = run_case(sc, tr, mode,
-                          controller_factory=lambda s, t: CompiledController(projects[mode], t))
+    res_py, m_py, res_c, m_c = fly_python_and_c(sc, tr, mode, projects[mode])
     assert m_c.completed and m_py.completed
     for k in COMPARED:
         assert abs(getattr(m_c, k) - getattr(m_py, k)) <= 1e-4, k
@@ -94,11 +109,8 @@ def test_compiled_controller_equals_python_on_6dof_in_turbulence(case, tmp_path)
     build(proj.path)
     # its own unit test passes: the test plant turns with the lead's delay (before, every
     # 6-DOF project failed it, measuring 12 m to the led reference point)
-    r = subprocess.run([str(proj.path / "build" / "flatmpc_test")], capture_output=True, text=True)
-    assert r.returncode == 0 and "FAIL" not in r.stdout, r.stdout
-    res_py, m_py = run_case(sc, tr, "path")
-    res_c, m_c = run_case(sc, tr, "path",
-                          controller_factory=lambda s, t: CompiledController(proj.path, t))
+    unit_test_output(proj.path)
+    res_py, m_py, res_c, m_c = fly_python_and_c(sc, tr, "path", proj.path)
     assert m_py.path_error_rms_m > 1.0              # a real disturbance, not the nominal case
     n = min(res_py.steps, res_c.steps)           # the flights may end a step apart
     early = res_py.t[:n] < 40.0
@@ -122,9 +134,7 @@ def test_build_has_no_warning_in_our_code(projects):
 @needs_cc
 def test_unit_test_and_benchmark_run(projects):
     d = projects["path"]
-    r = subprocess.run([str(d / "build" / "flatmpc_test")], capture_output=True, text=True)
-    assert r.returncode == 0, r.stdout
-    assert "FAIL" not in r.stdout and r.stdout.count("ok") >= 7
+    assert unit_test_output(d).count("ok") >= 7
     r = subprocess.run([str(d / "build" / "flatmpc_bench"), "1"], capture_output=True, text=True)
     assert r.returncode == 0
     med = float(re.search(r"^median ([0-9.]+) us$", r.stdout, re.M).group(1))
@@ -191,11 +201,8 @@ def test_compiled_speed_linear_equals_python(case, tmp_path):
     assert proj.manifest["mode"] == "speed-linear"
     assert proj.manifest["qp"]["variables"] == sc.controller.horizon * 6     # 3 states, 3 inputs
     build(proj.path)
-    r = subprocess.run([str(proj.path / "build" / "flatmpc_test")], capture_output=True, text=True)
-    assert r.returncode == 0 and "FAIL" not in r.stdout, r.stdout
-    res_py, m_py = run_case(sc, tr, "speed-linear")
-    res_c, m_c = run_case(sc, tr, "speed-linear",
-                          controller_factory=lambda s, t: CompiledController(proj.path, t))
+    unit_test_output(proj.path)
+    res_py, m_py, res_c, m_c = fly_python_and_c(sc, tr, "speed-linear", proj.path)
     assert m_c.completed and m_py.completed and m_c.solver_failures == 0
     n = min(res_py.u.shape[0], res_c.u.shape[0])
     assert n > 10000

@@ -466,10 +466,8 @@ class LinearMPC:
                                **self._settings)
         except (ValueError, TypeError, osqp.OSQPException) as e:
             raise SolverError(f"OSQP setup failed: {e}") from None
-        core = getattr(self._solver, "_solver", None)
         #: OSQP's step size ρ as set up (its adaptive ρ moves it; :meth:`reset` restores it)
-        self._rho0 = float(core.get_settings().rho) if hasattr(core, "get_settings") \
-            else float(self._settings.get("rho", 0.1))
+        self._rho0 = self._rho()
         # per-step work buffers (no allocation of matrices in the hot path)
         self._A = np.full((N, nx, nx), np.nan)
         self._B = np.full((N, nx, nu), np.nan)
@@ -527,9 +525,10 @@ class LinearMPC:
             self._solver.update_settings(rho=self._rho0)
 
     def _rho(self) -> float:
-        """OSQP's current step size ρ."""
+        """OSQP's current step size ρ (the setting's, where the extension is not reachable)."""
         core = getattr(self._solver, "_solver", None)
-        return float(core.get_settings().rho) if hasattr(core, "get_settings") else self._rho0
+        return float(core.get_settings().rho) if hasattr(core, "get_settings") \
+            else float(self._settings.get("rho", 0.1))
 
     # --- the step ----------------------------------------------------------------------------
     def stage0_bounds(self, u_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
