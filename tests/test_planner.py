@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
@@ -36,6 +37,32 @@ def test_paper_trajectory_passes_every_waypoint_and_meets_every_limit(paper_plan
     fine = verify(tr, lim, points_per_span=400)
     assert fine.ok
     assert tr.altitude == 150.0
+
+
+def test_verify_finds_a_peak_between_its_grid_points(paper_trajectory):
+    """The report is the trajectory's extreme, not the grid's: a coarse grid refined near the
+    limits gives the finest grid's maxima (the unrefined coarse grid misses them)."""
+    tr = paper_trajectory
+    fine = verify(tr, Limits(), points_per_span=2000)
+    # limits 1 % above the extremes: every maximum is near its limit, so each is refined
+    lim = Limits(airspeed_min=0.99 * fine.airspeed_min, airspeed_max=1.01 * fine.airspeed_max,
+                 bank=1.01 * fine.bank_max_abs, airspeed_rate=1.01 * fine.airspeed_rate_max_abs,
+                 bank_rate=1.01 * fine.bank_rate_max_abs)
+    coarse = verify(tr, lim, points_per_span=3)
+    for f in ("airspeed_max", "bank_max_abs", "airspeed_rate_max_abs", "bank_rate_max_abs"):
+        assert getattr(coarse, f) == pytest.approx(getattr(fine, f), rel=1e-7), f
+    assert coarse.airspeed_min == pytest.approx(fine.airspeed_min, rel=1e-7)
+    # the coarse grid alone is off by far more than that
+    k = tr.degree
+    spans = np.unique(tr.spline.t[k:-k])
+    tt = np.concatenate([np.linspace(a, b, 4) for a, b in zip(spans[:-1], spans[1:])])
+    grid_rate = np.abs(tr.input_rate(tt)[:, 1]).max()
+    assert fine.bank_rate_max_abs - grid_rate > 1e-5 * fine.bank_rate_max_abs
+    # and a limit just under the true peak is reported violated, at the peak's time
+    tight = dataclasses.replace(lim, bank_rate=fine.bank_rate_max_abs * (1 - 1e-6))
+    rep = verify(tr, tight, points_per_span=3)
+    assert not rep.ok and rep.excess["bank_rate"] > 0
+    assert abs(np.abs(tr.input_rate(rep.worst_time["bank_rate"])[0, 1]) - fine.bank_rate_max_abs) < 1e-9
 
 
 def test_start_heading_and_steady_start(paper_trajectory):
@@ -121,6 +148,9 @@ def test_random_feasible_missions_verify(mission):
 
 @settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(st.lists(st.tuples(st.floats(-300, 300), st.floats(-300, 300)), min_size=1, max_size=5))
+# found by this test in CI: the airspeed rate peaked 2.7e-6 m/s^2 over its limit between two
+# points of the planner's verification grid, so the plan was accepted (verify now refines)
+@example(wps=[(0.0, 160.49956441899155), (0.0, 0.2), (85.2532421876981, -228.3125)])
 def test_any_mission_verifies_or_fails_typed(wps):
     """Never a silently violating trajectory: a verified plan, or a typed error."""
     m = Mission(np.array([0.0, 0.0, 100.0]), np.array(wps))
