@@ -50,7 +50,7 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-from flatmpc.cli import _join_negative_values
+from flatmpc.cli import join_negative_values
 
 
 def _gradient_speed(sc, traj):
@@ -244,7 +244,7 @@ def main() -> None:
                          "`--modes compiled` flies on that plant's flights (rows 'MODE (C)'; "
                          "--set does not reach it)")
     # `--noise -1,0,...` as the CLI reads it (argparse alone takes -1,0,... for an option)
-    a = ap.parse_args(_join_negative_values(sys.argv[1:]))
+    a = ap.parse_args(join_negative_values(sys.argv[1:]))
     controller = {}
     for item in a.set:
         key, sep, val = item.partition("=")

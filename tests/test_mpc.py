@@ -643,3 +643,14 @@ def test_reset_restores_the_adapted_step_size(paper_scenario, paper_trajectory):
     again = first_commands(c)
     # equal to rounding (the KKT factor is rebuilt for ρ; before: 7.5e-4 rad of bank apart)
     np.testing.assert_allclose(again, first, rtol=0.0, atol=1e-10)
+
+
+def test_the_standalone_qp_defaults_are_the_controller_settings_defaults():
+    """LinearMPC has OSQP defaults of its own (it is usable without a scenario); they are
+    the documented defaults of ``controller.osqp_*``, which the C export also carries."""
+    from flatmpc.mpc import DEFAULT_OSQP
+    from flatmpc.scenario import ControllerSettings
+
+    s = ControllerSettings()
+    assert DEFAULT_OSQP["max_iter"] == s.osqp_max_iter
+    assert DEFAULT_OSQP["check_termination"] == s.osqp_check_termination

@@ -14,7 +14,7 @@ import math
 import numpy as np
 import pytest
 
-from flatmpc.cli import _join_negative_values
+from flatmpc.cli import join_negative_values
 from flatmpc.commands.simulate import parse_start
 from flatmpc.errors import ScenarioError
 from flatmpc.runner import run_case
@@ -287,9 +287,9 @@ def test_start_parsing_takes_a_heading_and_negative_lists():
     assert parse_start("1,2,150")[1] is None
     with pytest.raises(ScenarioError, match="--start"):
         parse_start("1,2,3,4,5")
-    assert _join_negative_values(["simulate", "--start", "-30,-800,150", "--wind", "-5,0"]) == \
+    assert join_negative_values(["simulate", "--start", "-30,-800,150", "--wind", "-5,0"]) == \
         ["simulate", "--start=-30,-800,150", "--wind=-5,0"]
-    assert _join_negative_values(["--start", "1,2,3"]) == ["--start", "1,2,3"]
+    assert join_negative_values(["--start", "1,2,3"]) == ["--start", "1,2,3"]
 
 
 def test_tracking_retime_is_validated(paper_scenario):

@@ -17,7 +17,7 @@ from threadpoolctl import threadpool_limits
 
 from .errors import FlatMPCError
 
-__all__ = ["main", "COMMANDS"]
+__all__ = ["main", "COMMANDS", "LIST_OPTIONS", "join_negative_values"]
 
 #: Sub-command name → module in :mod:`flatmpc.commands`.
 COMMANDS = {
@@ -67,16 +67,17 @@ def _parser() -> argparse.ArgumentParser:
 
 
 #: Options whose value is a comma-separated number list that may start with a minus sign.
-_LIST_OPTIONS = ("--start", "--wind", "--noise")
+LIST_OPTIONS = ("--start", "--wind", "--noise")
 
 
-def _join_negative_values(argv: Sequence[str]) -> list[str]:
-    """``--start -30,-800,150`` → ``--start=-30,-800,150``: argparse would take a value that
-    starts with ``-`` (and is not a plain number) for an option."""
+def join_negative_values(argv: Sequence[str], options: Sequence[str] = LIST_OPTIONS) -> list[str]:
+    """``--start -30,-800,150`` → ``--start=-30,-800,150`` for each option in ``options``:
+    argparse would take a value that starts with ``-`` (and is not a plain number) for an
+    option. For the CLI and the benchmark scripts that take such lists."""
     out: list[str] = []
     it = iter(argv)
     for a in it:
-        if a in _LIST_OPTIONS:
+        if a in options:
             nxt = next(it, None)
             if nxt is not None and nxt.startswith("-") and len(nxt) > 1 and (nxt[1].isdigit() or nxt[1] == "."):
                 out.append(f"{a}={nxt}")
@@ -92,7 +93,7 @@ def _join_negative_values(argv: Sequence[str]) -> list[str]:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the process exit status."""
     parser = _parser()
-    args = parser.parse_args(_join_negative_values(sys.argv[1:] if argv is None else argv))
+    args = parser.parse_args(join_negative_values(sys.argv[1:] if argv is None else argv))
     try:
         # flatmpc's matrices are small: multi-threaded BLAS only adds contention there
         # (measured 10-100x slower planning on a busy 2-core machine)
