@@ -1,7 +1,8 @@
 """One controller step in C, in Python and in do-mpc, measured in one run.
 
-Run: ``python benchmarks/bench_codegen.py [--modes tracking,path] [--check-termination 10,1]
-[--no-dompc] [--json F]`` (do-mpc: ``pip install do-mpc``, in the ``bench`` extra).
+Run: ``python benchmarks/bench_codegen.py [--modes tracking,path,speed-linear]
+[--check-termination 10,1] [--no-dompc] [--json F]`` (do-mpc: ``pip install do-mpc``, in
+the ``bench`` extra).
 
 The case is the README's: the paper reference on the 3-DOF plant under 5 m/s from the
 east, started on the reference. For each exported mode it
@@ -162,7 +163,7 @@ def dompc_steps(sc, traj, seconds: float = 10.0) -> dict[str, float]:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--modes", default="tracking,path")
+    ap.add_argument("--modes", default="tracking,path,speed-linear")
     ap.add_argument("--check-termination", default="10,1",
                     help="values of controller.osqp_check_termination to measure")
     ap.add_argument("--no-dompc", action="store_true")

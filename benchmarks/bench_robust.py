@@ -13,10 +13,15 @@ loop from its point at 40 s (:func:`ring_start`; the start is that far from the 
 path).
 
     python benchmarks/bench_robust.py [--jobs 2] [--modes path,tracking,l1]
-        [--directions 0,90,180,270] [--seeds 0] [--headings 0,90,180,270]
+        [--directions 0,90,180,270] [--seeds 0] [--calm-seeds N] [--headings 0,90,180,270]
         [--only all|6dof|3dof] [--speeds 0,4,8] [--gusts light,moderate]
         [--offsets 50,150,300] [--bank-rate 0.04] [--noise SX,SY,SPSI,SH,SVA,SPHI]
         [--set FIELD=VALUE ...] [--out FILE.json]
+
+A calm-air class has no wind directions, so it flies as many turbulence seeds as a windy
+class has flights (``len(directions) × len(seeds)``: the ``--seeds``, then the next
+integers; ``--calm-seeds N`` sets the number): with the full grid 24 flights per class,
+not 3, whose median was one flight's.
 
 ``--set`` changes a field of the scenario's ``[controller]`` for every flight, e.g.
 ``--set tracking_retime=2`` or ``--set osqp_max_iter=100`` (the value is read as a
@@ -148,6 +153,20 @@ def _fly(case: dict) -> dict:
 RING_T = 40.0
 
 
+def calm_seeds(seeds: list[int], n: int) -> list[int]:
+    """The ``n`` turbulence seeds of a calm-air class: ``seeds``, then the integers after
+    the largest (a calm class has no directions, so it would fly only ``len(seeds)``
+    flights where a windy one flies ``len(directions) × len(seeds)``)."""
+    if n < 1:
+        raise SystemExit(f"--calm-seeds: expected at least 1, got {n}")
+    out = list(seeds[:n])
+    nxt = max(seeds) + 1
+    while len(out) < n:
+        out.append(nxt)
+        nxt += 1
+    return out
+
+
 def ring_start(traj, offset: float) -> np.ndarray:
     """The start ``offset`` m outside the paper loop (right of the direction of travel) of
     the path point at :data:`RING_T`; checked to be ``offset`` from the whole path."""
@@ -224,6 +243,9 @@ def main() -> None:
     ap.add_argument("--modes", default="path,tracking,l1")
     ap.add_argument("--directions", default="0,90,180,270")
     ap.add_argument("--seeds", default="0")
+    ap.add_argument("--calm-seeds", type=int, default=None, metavar="N",
+                    help="turbulence seeds of a calm-air class (default: as many flights as a "
+                         "windy class, directions x seeds: --seeds, then the next integers)")
     ap.add_argument("--headings", default="0,90,180,270")
     ap.add_argument("--out", default=None)
     ap.add_argument("--only", choices=("all", "6dof", "3dof"), default="all",
@@ -305,11 +327,12 @@ def main() -> None:
             ap.error("--compiled: " + "; ".join(bad))
     dirs = [float(v) for v in a.directions.split(",")]
     seeds = [int(v) for v in a.seeds.split(",")]
+    calm = calm_seeds(seeds, len(dirs) * len(seeds) if a.calm_seeds is None else a.calm_seeds)
     cases = []
     for gusts in (a.gusts.split(",") if a.only != "3dof" else ()):
         for speed in (float(v) for v in a.speeds.split(",")):
             for d in (dirs if speed else [0.0]):
-                for seed in seeds:
+                for seed in (seeds if speed else calm):
                     for mode in modes:
                         cls = f"6dof, {speed:g} m/s, {gusts}" + (", noise" if noise else "")
                         cases.append({"class": cls, "plant": "6dof",
