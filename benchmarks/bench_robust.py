@@ -157,8 +157,6 @@ def calm_seeds(seeds: list[int], n: int) -> list[int]:
     """The ``n`` turbulence seeds of a calm-air class: ``seeds``, then the integers after
     the largest (a calm class has no directions, so it would fly only ``len(seeds)``
     flights where a windy one flies ``len(directions) × len(seeds)``)."""
-    if n < 1:
-        raise SystemExit(f"--calm-seeds: expected at least 1, got {n}")
     out = list(seeds[:n])
     nxt = max(seeds) + 1
     while len(out) < n:
@@ -327,6 +325,8 @@ def main() -> None:
             ap.error("--compiled: " + "; ".join(bad))
     dirs = [float(v) for v in a.directions.split(",")]
     seeds = [int(v) for v in a.seeds.split(",")]
+    if a.calm_seeds is not None and a.calm_seeds < 1:
+        ap.error(f"--calm-seeds: expected at least 1, got {a.calm_seeds}")
     calm = calm_seeds(seeds, len(dirs) * len(seeds) if a.calm_seeds is None else a.calm_seeds)
     cases = []
     for gusts in (a.gusts.split(",") if a.only != "3dof" else ()):

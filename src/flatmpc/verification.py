@@ -120,8 +120,8 @@ def verify(traj: Trajectory, limits: Limits, points_per_span: int | None = None)
     # every local maximum of the grid, refined between its neighbours: the report is the
     # trajectory's extreme, not the grid's
     t_star, v_star = _refine_maxima(
-        lambda t: np.vstack([v for v in _limit_values(traj, limits, t).values()]),
-        tt, np.vstack([vals[n] for n in names]))
+        lambda t: np.vstack(list(_limit_values(traj, limits, t).values())),
+        tt, np.vstack(list(vals.values())))
     excess, worst_t, worst_v = {}, {}, {}
     for r, name in enumerate(names):
         i = int(np.argmax(v_star[r]))
