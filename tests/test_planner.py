@@ -40,11 +40,11 @@ def test_paper_trajectory_passes_every_waypoint_and_meets_every_limit(paper_plan
 
 
 def test_verify_finds_a_peak_between_its_grid_points(paper_trajectory):
-    """The report is the trajectory's extreme, not the grid's: a coarse grid refined near the
-    limits gives the finest grid's maxima (the unrefined coarse grid misses them)."""
+    """The report is the trajectory's extreme, not the grid's: a coarse grid, each local
+    maximum refined, gives the finest grid's maxima (the unrefined coarse grid misses them)."""
     tr = paper_trajectory
     fine = verify(tr, Limits(), points_per_span=2000)
-    # limits 1 % above the extremes: every maximum is near its limit, so each is refined
+    # limits 1 % above the extremes, so that the tight one below is the only violation
     lim = Limits(airspeed_min=0.99 * fine.airspeed_min, airspeed_max=1.01 * fine.airspeed_max,
                  bank=1.01 * fine.bank_max_abs, airspeed_rate=1.01 * fine.airspeed_rate_max_abs,
                  bank_rate=1.01 * fine.bank_rate_max_abs)
