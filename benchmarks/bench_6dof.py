@@ -9,10 +9,10 @@ import time
 
 from threadpoolctl import threadpool_limits
 
-from flatmpc.planner import plan
-from flatmpc.runner import run_case
-from flatmpc.scenario import load_scenario
-from flatmpc.wind import Wind
+from flatmpc.planning.planner import plan
+from flatmpc.sim.runner import run_case
+from flatmpc.settings.scenario import load_scenario
+from flatmpc.settings.wind import Wind
 
 
 def main() -> None:

@@ -1,6 +1,6 @@
 """What the 6-DOF Aerosonde under its autopilot holds in climbs and descents.
 
-The source of the default vertical limits (:class:`flatmpc.limits.Limits`): for each
+The source of the default vertical limits (:class:`flatmpc.settings.limits.Limits`): for each
 airspeed the altitude command ramps at a constant rate (climb positive) for 60 s; after
 20 s of settling it prints the throttle the airspeed loop needs and the airspeed and
 altitude error it keeps. Throttle 0 with an airspeed above the command means the rate
@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from flatmpc.fixedwing_plant import FixedWingPlant
+from flatmpc.sim.fixedwing import FixedWingPlant
 
 RATES = (-4.0, -3.0, -2.0, -1.0, 2.0, 4.0, 6.0, 8.0)   # m/s, climb positive
 AIRSPEEDS = (18.0, 21.5, 25.0)                         # m/s

@@ -45,10 +45,10 @@ from pathlib import Path
 import numpy as np
 
 from flatmpc.codegen import CompiledController, build, generate
-from flatmpc.planner import plan
-from flatmpc.runner import make_plant, run_case
-from flatmpc.scenario import load_scenario
-from flatmpc.wind import parse_wind
+from flatmpc.planning.planner import plan
+from flatmpc.sim.runner import make_plant, run_case
+from flatmpc.settings.scenario import load_scenario
+from flatmpc.settings.wind import parse_wind
 
 
 def _case():
@@ -71,8 +71,8 @@ def dompc_steps(sc, traj, seconds: float = 10.0) -> dict[str, float]:
     import casadi as ca
     import do_mpc
 
-    from flatmpc.linearize import air_relative_reference
-    from flatmpc.mpc import WindTiming, controller_sampler
+    from flatmpc.control.mpc.linearize import air_relative_reference
+    from flatmpc.control.mpc import WindTiming, controller_sampler
 
     c = sc.controller
     w = sc.simulation.wind.vector

@@ -14,8 +14,8 @@ import time
 
 import numpy as np
 
-from flatmpc.fixedwing_plant import FixedWingPlant
-from flatmpc.wind import Wind
+from flatmpc.sim.fixedwing import FixedWingPlant
+from flatmpc.settings.wind import Wind
 
 DT = 0.01
 BATCH = 200

@@ -31,13 +31,13 @@ import time
 
 import numpy as np
 
-from flatmpc.runner import make_plant, run_case
-from flatmpc.limits import Limits
-from flatmpc.mpc import TrackingMPC
-from flatmpc.planner import plan
-from flatmpc.scenario import ControllerSettings, load_scenario
-from flatmpc.sim import simulate
-from flatmpc.wind import Wind
+from flatmpc.sim.runner import make_plant, run_case
+from flatmpc.settings.limits import Limits
+from flatmpc.control.mpc import TrackingMPC
+from flatmpc.planning.planner import plan
+from flatmpc.settings.scenario import ControllerSettings, load_scenario
+from flatmpc.sim.loop import simulate
+from flatmpc.settings.wind import Wind
 
 
 def _paper():

@@ -18,12 +18,12 @@ import numpy as np
 from scipy.interpolate import make_interp_spline
 from threadpoolctl import threadpool_limits
 
-from flatmpc.guidance import L1Guidance
-from flatmpc.limits import Limits
-from flatmpc.pathfollow import ClosestPoint
-from flatmpc.plant import UAV3DOFPlant
-from flatmpc.trajectory import Trajectory
-from flatmpc.wind import Wind
+from flatmpc.control.l1 import L1Guidance
+from flatmpc.settings.limits import Limits
+from flatmpc.control.closest_point import ClosestPoint
+from flatmpc.sim.plant import UAV3DOFPlant
+from flatmpc.planning.trajectory import Trajectory
+from flatmpc.settings.wind import Wind
 
 TE = 0.01
 N_STEPS = 12_000

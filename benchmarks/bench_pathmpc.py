@@ -22,12 +22,12 @@ from threadpoolctl import threadpool_limits
 
 from bench_mpc import timed_loop  # the same timed closed loop (this directory)
 from flatmpc.commands.simulate import make_plant
-from flatmpc.linearize import air_relative_reference
-from flatmpc.mpc import TrackingMPC
-from flatmpc.mpc import PathMPC, PathSettings, SpeedLinearMPC, SpeedMPC
-from flatmpc.planner import plan
-from flatmpc.scenario import load_scenario
-from flatmpc.wind import parse_wind
+from flatmpc.control.mpc.linearize import air_relative_reference
+from flatmpc.control.mpc import TrackingMPC
+from flatmpc.control.mpc import PathMPC, PathSettings, SpeedLinearMPC, SpeedMPC
+from flatmpc.planning.planner import plan
+from flatmpc.settings.scenario import load_scenario
+from flatmpc.settings.wind import parse_wind
 
 def _speed_gradient(traj, limits, settings) -> SpeedMPC:
     """``speed`` with its one-QP α step (``PathSettings(alpha_search="gradient")``)."""

@@ -13,8 +13,8 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from flatmpc.errors import InfeasibleTrajectoryError
-from flatmpc.planner import plan
-from flatmpc.scenario import Mission, load_scenario
+from flatmpc.planning.planner import plan
+from flatmpc.settings.scenario import Mission, load_scenario
 
 
 def random_mission(n: int, seed: int = 0) -> Mission:

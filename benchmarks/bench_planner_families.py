@@ -23,9 +23,9 @@ import time
 import numpy as np
 
 from flatmpc.errors import InfeasibleTrajectoryError
-from flatmpc.mission_shapes import figure_eight, lawnmower, random_walk, s_turns
-from flatmpc.planner import plan
-from flatmpc.scenario import load_scenario
+from flatmpc.planning.shapes import figure_eight, lawnmower, random_walk, s_turns
+from flatmpc.planning.planner import plan
+from flatmpc.settings.scenario import load_scenario
 
 
 def families(count: int) -> dict[str, list]:

@@ -10,9 +10,9 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from flatmpc.errors import InfeasibleTrajectoryError
-from flatmpc.planner import plan
-from flatmpc.replan import replan_from
-from flatmpc.scenario import load_scenario
+from flatmpc.planning.planner import plan
+from flatmpc.control.replan import replan_from
+from flatmpc.settings.scenario import load_scenario
 
 
 def main() -> None:

@@ -67,7 +67,7 @@ def _gradient_speed(sc, traj):
 
 
 def _cpu_timed(mode: str, out: list[float], iters: list[int], compiled: str | None = None):
-    """A ``controller_factory`` for :func:`flatmpc.runner.run_case`: the controller of
+    """A ``controller_factory`` for :func:`flatmpc.sim.runner.run_case`: the controller of
     ``mode``, whose every step appends the thread's CPU time it took [s] to ``out`` and
     the OSQP iterations of the QP whose plan it applied to ``iters`` (an MPC mode; the
     ``speed`` mode's probes are not counted). With ``compiled``, the controller is the C
@@ -78,7 +78,7 @@ def _cpu_timed(mode: str, out: list[float], iters: list[int], compiled: str | No
     processes; the CPU time counts only what the step's thread ran (a machine slowed by
     its neighbours' use of caches and memory still shows in it)."""
     def factory(sc, traj):
-        from flatmpc.modes import make_controller
+        from flatmpc.control.modes import make_controller
 
         if compiled is not None:
             from flatmpc.codegen import CompiledController
@@ -107,10 +107,10 @@ def _cpu_timed(mode: str, out: list[float], iters: list[int], compiled: str | No
 def _fly(case: dict) -> dict:
     from threadpoolctl import threadpool_limits
 
-    from flatmpc.planner import plan
-    from flatmpc.runner import run_case
-    from flatmpc.scenario import load_scenario
-    from flatmpc.wind import Wind
+    from flatmpc.planning.planner import plan
+    from flatmpc.sim.runner import run_case
+    from flatmpc.settings.scenario import load_scenario
+    from flatmpc.settings.wind import Wind
 
     with threadpool_limits(1):
         sc = load_scenario("paper")
@@ -168,7 +168,7 @@ def calm_seeds(seeds: list[int], n: int) -> list[int]:
 def ring_start(traj, offset: float) -> np.ndarray:
     """The start ``offset`` m outside the paper loop (right of the direction of travel) of
     the path point at :data:`RING_T`; checked to be ``offset`` from the whole path."""
-    from flatmpc.pathfollow import ClosestPoint
+    from flatmpc.control.closest_point import ClosestPoint
 
     t = np.array([RING_T])
     z, zd = traj.flat(t)[0], traj.flat(t, 1)[0]
@@ -184,7 +184,7 @@ def ring_start(traj, offset: float) -> np.ndarray:
 def after_capture(traj, res, m) -> dict:
     """When the vehicle joined the path (the first time it is within 2 m of it for the
     next 10 s), and the worst miss of the waypoints the reference reaches after that."""
-    from flatmpc.metrics import path_distance
+    from flatmpc.sim.metrics import path_distance
 
     d = path_distance(traj, res.y[:, :2], extend_end=True)
     k = int(round(10.0 / res.Te))
@@ -278,7 +278,7 @@ def main() -> None:
         controller[key] = nums[0] if len(nums) == 1 else nums
     # --set and --noise are checked once here, on the settings every flight starts from
     from flatmpc.errors import FlatMPCError, ScenarioError
-    from flatmpc.scenario import load_scenario
+    from flatmpc.settings.scenario import load_scenario
 
     paper = load_scenario("paper")
     if controller:
@@ -303,7 +303,7 @@ def main() -> None:
         ap.error("--modes compiled and --compiled DIR go together")
     if a.compiled is not None:
         from flatmpc.codegen import CompiledController, manifest_mismatches
-        from flatmpc.planner import plan
+        from flatmpc.planning.planner import plan
 
         try:
             manifest = CompiledController.manifest_of(a.compiled)

@@ -26,8 +26,8 @@ from pathlib import Path
 from threadpoolctl import threadpool_limits
 
 from flatmpc import sweep as S
-from flatmpc.planner import plan
-from flatmpc.scenario import load_scenario
+from flatmpc.planning.planner import plan
+from flatmpc.settings.scenario import load_scenario
 
 
 def timed(spec, traj, out: Path, **kw) -> tuple[float, list[dict]]:

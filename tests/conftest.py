@@ -20,14 +20,14 @@ def _single_threaded_blas():
 
 @pytest.fixture(scope="session")
 def paper_scenario():
-    from flatmpc.scenario import load_scenario
+    from flatmpc.settings.scenario import load_scenario
 
     return load_scenario("paper")
 
 
 @pytest.fixture(scope="session")
 def paper_plan(paper_scenario):
-    from flatmpc.planner import plan
+    from flatmpc.planning.planner import plan
 
     sc = paper_scenario
     return plan(sc.mission, sc.limits, sc.planner)

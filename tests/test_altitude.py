@@ -12,10 +12,10 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from flatmpc.errors import InfeasibleTrajectoryError, ScenarioError
-from flatmpc.limits import Limits
-from flatmpc.planner import plan, verify
-from flatmpc.scenario import Mission, parse_scenario
-from flatmpc.trajectory import Trajectory
+from flatmpc.settings.limits import Limits
+from flatmpc.planning.planner import plan, verify
+from flatmpc.settings.scenario import Mission, parse_scenario
+from flatmpc.planning.trajectory import Trajectory
 
 ALTS = [180.0, 210.0, 240.0, 240.0, 225.0, 210.0, 190.0, 170.0]   # paper waypoints, climbing
 
@@ -126,7 +126,7 @@ def test_round_trip_keeps_the_profile_and_reads_version_1(climbing):
 
 
 def test_a_replan_in_a_climb_continues_altitude_and_its_rates(climbing):
-    from flatmpc.replan import replan_from
+    from flatmpc.control.replan import replan_from
 
     sc, p = climbing
     tr = p.trajectory
@@ -147,7 +147,7 @@ def test_a_replan_in_a_climb_continues_altitude_and_its_rates(climbing):
 
 @pytest.mark.parametrize("plant, alt_tol, miss_tol", [("3dof", 0.05, 0.1), ("6dof", 1.0, 2.0)])
 def test_both_plants_follow_the_altitude_profile(climbing, plant, alt_tol, miss_tol):
-    from flatmpc.runner import run_case
+    from flatmpc.sim.runner import run_case
 
     sc, p = climbing
     sim = dataclasses.replace(sc.simulation, plant=plant)
@@ -163,8 +163,8 @@ def test_both_plants_follow_the_altitude_profile(climbing, plant, alt_tol, miss_
 def test_waypoint_misses_are_3d_for_a_climbing_reference(climbing):
     """The same horizontal track 10 m below the profile misses every waypoint by about 10 m
     (a little less where the track climbs: its nearest point is then beside the waypoint)."""
-    from flatmpc.metrics import compute_metrics
-    from flatmpc.sim import SimResult
+    from flatmpc.sim.metrics import compute_metrics
+    from flatmpc.sim.loop import SimResult
 
     sc, p = climbing
     tr = p.trajectory

@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from flatmpc.autopilot import AutopilotDesign, AutopilotGains
+from flatmpc.sim.autopilot import AutopilotDesign, AutopilotGains
 from flatmpc.errors import ScenarioError
-from flatmpc.fixedwing_plant import FixedWingPlant
+from flatmpc.sim.fixedwing import FixedWingPlant
 from flatmpc.models.fixedwing import AEROSONDE, transfer_functions, trim
 
 DT = 0.01

@@ -9,7 +9,7 @@ import sys
 import numpy as np
 
 from flatmpc.cli import main
-from flatmpc.io import load_trajectory
+from flatmpc.formats.results import load_trajectory
 
 KEYS = {"duration_s", "length_m", "waypoint_error_max_m", "airspeed_min", "airspeed_max",
         "bank_max_abs", "airspeed_rate_max_abs", "bank_rate_max_abs", "max_violation", "solve_s"}

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from flatmpc.runner import run_case
+from flatmpc.sim.runner import run_case
 
 
 def test_6dof_completes_the_paper_scenario_without_wind(paper_scenario, paper_trajectory):

@@ -8,10 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flatmpc.pathfollow import ClosestPoint
-from flatmpc.planner import plan
-from flatmpc.runner import run_case
-from flatmpc.scenario import load_scenario
+from flatmpc.control.closest_point import ClosestPoint
+from flatmpc.planning.planner import plan
+from flatmpc.sim.runner import run_case
+from flatmpc.settings.scenario import load_scenario
 
 ZURICH = Path(__file__).parents[1] / "scenarios" / "zurich-survey.plan"
 

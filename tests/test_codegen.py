@@ -18,10 +18,10 @@ from flatmpc.cli import main
 from flatmpc.codegen import CompiledController, build, generate
 from flatmpc.codegen.build import toolchain
 from flatmpc.errors import CodegenError, ScenarioError
-from flatmpc.planner import plan
-from flatmpc.runner import run_case
-from flatmpc.scenario import load_scenario
-from flatmpc.wind import parse_wind
+from flatmpc.planning.planner import plan
+from flatmpc.sim.runner import run_case
+from flatmpc.settings.scenario import load_scenario
+from flatmpc.settings.wind import parse_wind
 
 MISSING = toolchain()
 needs_cc = pytest.mark.skipif(MISSING is not None, reason=f"no C toolchain: {MISSING}")
@@ -247,7 +247,7 @@ def test_generated_files(case, tmp_path):
 
 
 def test_osqp_settings_reach_osqp_and_the_export(case, tmp_path):
-    from flatmpc.mpc import PathMPC
+    from flatmpc.control.mpc import PathMPC
 
     sc, tr = case
     st = PathMPC(tr, sc.limits, sc.controller).mpc._settings
@@ -264,7 +264,7 @@ def test_osqp_settings_reach_osqp_and_the_export(case, tmp_path):
 
 def test_manifest_mismatches_name_what_differs_from_the_flight(case):
     from flatmpc.codegen import manifest_mismatches
-    from flatmpc.runner import identified
+    from flatmpc.sim.runner import identified
 
     sc, tr = case
     ident = identified(sc, tr).controller

@@ -17,16 +17,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flatmpc.controller import Controller, SolverStatus
+from flatmpc.control.base import Controller, SolverStatus
 from flatmpc.errors import ResultFileError, ScenarioError, SimulationError, TrajectoryFileError
-from flatmpc.faults import MeasurementGuard, SensorFaults
-from flatmpc.io import load_result, load_trajectory, save_result, save_trajectory
-from flatmpc.metrics import compute_metrics
-from flatmpc.modes import make_controller
-from flatmpc.planner import plan
-from flatmpc.plant import UAV3DOFPlant
-from flatmpc.scenario import Mission, load_scenario
-from flatmpc.sim import SimResult, simulate
+from flatmpc.sim.sensors import MeasurementGuard, SensorFaults
+from flatmpc.formats.results import load_result, load_trajectory, save_result, save_trajectory
+from flatmpc.sim.metrics import compute_metrics
+from flatmpc.control.modes import make_controller
+from flatmpc.planning.planner import plan
+from flatmpc.sim.plant import UAV3DOFPlant
+from flatmpc.settings.scenario import Mission, load_scenario
+from flatmpc.sim.loop import SimResult, simulate
 
 from .conftest import FUZZ_COUNTS
 
@@ -141,7 +141,7 @@ def test_speed_searches_survive_failed_solves(case, tmp_path, monkeypatch, searc
     search's curvature probe): the probes fly the best probe that solved (no fallback),
     the gradient search's failed steps fall back and are counted; α stays in its bounds
     and the flight completes."""
-    from flatmpc.mpc import LinearMPC, PathSettings, SpeedMPC
+    from flatmpc.control.mpc import LinearMPC, PathSettings, SpeedMPC
 
     sc, traj = case
     ctrl = SpeedMPC(traj, sc.limits, sc.controller, path=PathSettings(alpha_search=search))

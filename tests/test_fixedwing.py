@@ -15,11 +15,11 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from flatmpc.errors import ScenarioError
-from flatmpc.fixedwing_plant import FixedWingPlant
+from flatmpc.sim.fixedwing import FixedWingPlant
 from flatmpc.models.fixedwing import (AEROSONDE, FixedWingParams, derivatives, forces_moments,
                                       transfer_functions, trim)
-from flatmpc.plant import Plant
-from flatmpc.wind import Wind
+from flatmpc.sim.plant import Plant
+from flatmpc.settings.wind import Wind
 
 P = AEROSONDE
 EXACT = 1e-12       # float round-off
@@ -313,8 +313,8 @@ def test_set_wind_is_a_step_gust_for_both_plants_and_the_faults_wrapper():
     the 6-DOF vehicle keeps its ground velocity and meets it as a gust (its nose turns
     into the new relative wind); the sensor-faults wrapper passes it on; a later reset
     starts in it; anything but a Wind is refused by name."""
-    from flatmpc.faults import SensorFaults
-    from flatmpc.plant import UAV3DOFPlant
+    from flatmpc.sim.sensors import SensorFaults
+    from flatmpc.sim.plant import UAV3DOFPlant
 
     p3 = UAV3DOFPlant()
     p3.reset(np.array([0.0, 0.0, 150.0]), 0.0, 23.0)

@@ -15,8 +15,8 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from flatmpc.errors import InfeasibleTrajectoryError, ScenarioError
-from flatmpc.planner import plan, verify
-from flatmpc.scenario import parse_scenario
+from flatmpc.planning.planner import plan, verify
+from flatmpc.settings.scenario import parse_scenario
 
 from .conftest import FUZZ_COUNTS
 

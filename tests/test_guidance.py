@@ -9,13 +9,13 @@ import numpy as np
 import pytest
 from scipy.interpolate import make_interp_spline
 
-from flatmpc.controller import SolverStatus
+from flatmpc.control.base import SolverStatus
 from flatmpc.errors import ScenarioError
-from flatmpc.guidance import L1Guidance, L1Settings
-from flatmpc.limits import Limits
-from flatmpc.plant import UAV3DOFPlant
-from flatmpc.trajectory import Trajectory
-from flatmpc.wind import Wind
+from flatmpc.control.l1 import L1Guidance, L1Settings
+from flatmpc.settings.limits import Limits
+from flatmpc.sim.plant import UAV3DOFPlant
+from flatmpc.planning.trajectory import Trajectory
+from flatmpc.settings.wind import Wind
 
 TE = 0.01
 R, V = 300.0, 21.5          # circle radius [m], reference speed [m/s]

@@ -10,7 +10,7 @@ import pytest
 from scipy.interpolate import make_interp_spline
 
 from flatmpc.errors import ResultFileError, TrajectoryFileError
-from flatmpc.io import (
+from flatmpc.formats.results import (
     FLIGHT_COLUMNS,
     atomic_write,
     load_result,
@@ -20,8 +20,8 @@ from flatmpc.io import (
     write_flight_csv,
     write_json,
 )
-from flatmpc.sim import SimResult
-from flatmpc.trajectory import Trajectory
+from flatmpc.sim.loop import SimResult
+from flatmpc.planning.trajectory import Trajectory
 
 
 @pytest.fixture()
@@ -153,7 +153,7 @@ def test_written_files_get_the_usual_permissions(tmp_path):
     """Atomic writes go through mkstemp (mode 0600); the final file must get 0666 & ~umask."""
     import os
 
-    from flatmpc.io import atomic_write_text, default_file_mode
+    from flatmpc.formats.results import atomic_write_text, default_file_mode
 
     p = tmp_path / "x.txt"
     atomic_write_text(p, "hello\n")

@@ -9,8 +9,8 @@ from scipy.interpolate import make_interp_spline
 from scipy.linalg import solve_discrete_are
 
 from flatmpc.errors import ScenarioError
-from flatmpc.flat import FlatSystem
-from flatmpc.linearize import (
+from flatmpc.models.flat import FlatSystem
+from flatmpc.control.mpc.linearize import (
     LinearizationTable,
     air_relative_reference,
     dare_batch,
@@ -19,7 +19,7 @@ from flatmpc.linearize import (
     wind_jacobian,
 )
 from flatmpc.models.uav3dof import UAV3DOF
-from flatmpc.trajectory import Trajectory
+from flatmpc.planning.trajectory import Trajectory
 
 FD_TOL = 1e-6        # relative, central differences of smooth maps
 EXACT = 1e-10        # identities that hold up to rounding

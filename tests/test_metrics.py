@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 from scipy.interpolate import make_interp_spline
 
-from flatmpc.controller import SolverStatus
-from flatmpc.limits import Limits
-from flatmpc.metrics import COMPLETION_RADIUS_M, compute_metrics, path_distance, polyline_distance
-from flatmpc.sim import SimResult
-from flatmpc.trajectory import Trajectory
+from flatmpc.control.base import SolverStatus
+from flatmpc.settings.limits import Limits
+from flatmpc.sim.metrics import COMPLETION_RADIUS_M, compute_metrics, path_distance, polyline_distance
+from flatmpc.sim.loop import SimResult
+from flatmpc.planning.trajectory import Trajectory
 
 EXACT = 1e-9
 PATH_TOL = 1e-6    # path_distance against an analytic distance
@@ -171,12 +171,12 @@ def test_altitude_error_on_the_6dof_plant(paper_scenario, paper_trajectory):
     """The 6-DOF plant holds the waypoints' altitude: a short flight, the metric is measured."""
     import dataclasses
 
-    from flatmpc.runner import run_case
+    from flatmpc.sim.runner import run_case
 
     sc = paper_scenario.with_(simulation=dataclasses.replace(paper_scenario.simulation, plant="6dof",
                                                              margin_s=0.0))
-    from flatmpc.planner import plan
-    from flatmpc.scenario import Mission
+    from flatmpc.planning.planner import plan
+    from flatmpc.settings.scenario import Mission
 
     m = Mission(np.array([0.0, 0.0, 150.0]), np.array([[400.0, 100.0, 150.0]]))
     traj = plan(m, sc.limits, sc.planner).trajectory

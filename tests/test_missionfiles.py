@@ -18,8 +18,8 @@ import pytest
 from flatmpc.cli import main
 from flatmpc.errors import ScenarioError
 from flatmpc.geo import Origin, to_geodetic
-from flatmpc.missionfiles import MERGE_RADIUS_M, parse_plan, parse_wpl, read_mission_file
-from flatmpc.scenario import load_scenario
+from flatmpc.formats.missions import MERGE_RADIUS_M, parse_plan, parse_wpl, read_mission_file
+from flatmpc.settings.scenario import load_scenario
 
 HOME = Origin(47.0, 8.0, 400.0)
 POS_M = 1e-6          # lat/lon written with full float precision come back to this [m]
@@ -105,8 +105,8 @@ def test_consecutive_duplicates_are_merged_and_named():
     assert "mission.items[1] into the start" in w and "mission.items[0] into the start" in w
     assert "mission.items[3] into mission.items[2]" in w
     # and the planner takes it (it refuses points closer than 1 m)
-    from flatmpc.planner import plan
-    from flatmpc.scenario import Mission
+    from flatmpc.planning.planner import plan
+    from flatmpc.settings.scenario import Mission
 
     assert plan(Mission(mf.start, mf.waypoints)).report.ok
 
@@ -356,9 +356,9 @@ def test_cli_malformed_file_is_one_line(tmp_path):
 
 
 def test_the_origin_is_kept_with_the_trajectory(tmp_path):
-    from flatmpc.io import load_trajectory, save_trajectory
-    from flatmpc.planner import plan
-    from flatmpc.trajectory import Trajectory
+    from flatmpc.formats.results import load_trajectory, save_trajectory
+    from flatmpc.planning.planner import plan
+    from flatmpc.planning.trajectory import Trajectory
 
     sc = load_scenario(SCENARIOS / "cmac-loop.waypoints")
     traj = plan(sc.mission, sc.limits, sc.planner).trajectory
@@ -395,8 +395,8 @@ def _local(origin: Origin, coords) -> np.ndarray:
 def test_simulate_out_writes_geodata_that_pass_the_waypoints(tmp_path, capsys):
     import xml.etree.ElementTree as ET
 
-    from flatmpc.io import load_result, load_trajectory
-    from flatmpc.metrics import polyline_distance
+    from flatmpc.formats.results import load_result, load_trajectory
+    from flatmpc.sim.metrics import polyline_distance
 
     out = tmp_path / "o"
     assert main(["simulate", str(loop_toml(tmp_path)), "--mode", "path", "--out", str(out)]) == 0
@@ -452,9 +452,9 @@ def test_trajectory_out_without_an_origin_uses_the_default_and_says_so(tmp_path,
 
 
 def test_export_plan_writes_dense_waypoints_on_the_reference(tmp_path, capsys):
-    from flatmpc.metrics import path_distance
-    from flatmpc.missionfiles import EXPORT_SPACING_M
-    from flatmpc.planner import plan
+    from flatmpc.sim.metrics import path_distance
+    from flatmpc.formats.missions import EXPORT_SPACING_M
+    from flatmpc.planning.planner import plan
 
     toml = loop_toml(tmp_path)
     dense = tmp_path / "dense.plan"

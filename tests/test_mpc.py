@@ -7,14 +7,14 @@ import osqp
 import pytest
 from scipy.interpolate import make_interp_spline
 
-from flatmpc.controller import SolverStatus
+from flatmpc.control.base import SolverStatus
 from flatmpc.errors import ScenarioError
-from flatmpc.limits import Limits
-from flatmpc.linearize import air_relative_reference
-from flatmpc.mpc import LinearMPC, MPCSolution, Problem, ReferenceSampler, WindEstimator, WindTiming
-from flatmpc.plant import UAV3DOFPlant
-from flatmpc.trajectory import Trajectory
-from flatmpc.wind import Wind
+from flatmpc.settings.limits import Limits
+from flatmpc.control.mpc.linearize import air_relative_reference
+from flatmpc.control.mpc import LinearMPC, MPCSolution, Problem, ReferenceSampler, WindEstimator, WindTiming
+from flatmpc.sim.plant import UAV3DOFPlant
+from flatmpc.planning.trajectory import Trajectory
+from flatmpc.settings.wind import Wind
 
 
 def sine_reference(duration: float = 60.0, v: float = 20.0, amp: float = 100.0,
@@ -454,7 +454,7 @@ def test_problem_sizes_its_weights_from_the_system():
     import dataclasses
 
     from flatmpc.models.uav3dof import UAV3DOF
-    from flatmpc.scenario import ControllerSettings
+    from flatmpc.settings.scenario import ControllerSettings
 
     s = ControllerSettings()
     p = Problem(UAV3DOF(), Limits(), s)
@@ -504,7 +504,7 @@ def test_kalman_gust_time_constant_is_the_best_observer_of_a_random_walk_wind():
     """A wind that is a random walk of Dryden moderate's intensity (``q = 2σ²V/L``),
     positions with 5 cm of noise: the observer at the Kalman time constant estimates the
     current wind better than at half or twice it; without noise it is the floor."""
-    from flatmpc.wind_estimator import MIN_GUST_TIME_CONSTANT, kalman_gust_time_constant
+    from flatmpc.control.wind_estimator import MIN_GUST_TIME_CONSTANT, kalman_gust_time_constant
 
     dt, n, sp = 0.01, 20000, 0.05
     sigma, L, V = 2.12, 200.0, 20.0
@@ -538,8 +538,8 @@ def test_gust_filter_auto_is_resolved_from_the_position_noise(paper_scenario, pa
     a number is kept, and anything else is named."""
     import dataclasses as dc
 
-    from flatmpc.runner import identified
-    from flatmpc.wind_estimator import MIN_GUST_TIME_CONSTANT
+    from flatmpc.sim.runner import identified
+    from flatmpc.control.wind_estimator import MIN_GUST_TIME_CONSTANT
 
     assert paper_scenario.controller.gust_filter_s == "auto"
     sc = identified(paper_scenario, paper_trajectory)
@@ -586,7 +586,7 @@ def test_wind_estimator_separates_a_gust_from_the_mean():
 
 def test_turn_gain_map_keeps_commands_inside_the_limits():
     """The QP's bank limits for a gain k map back onto the command's box and rate."""
-    from flatmpc.mpc.turn_gain import TurnGain
+    from flatmpc.control.mpc.turn_gain import TurnGain
 
     for k in (0.85, 0.94, 1.0, 1.1, 1.2):
         tg = TurnGain(9.81, fixed=k)
@@ -606,7 +606,7 @@ def test_turn_gain_map_keeps_commands_inside_the_limits():
 def test_turn_gain_estimate_is_exact_on_the_model():
     """Measurements of the model itself (Ψ̇ = g tan Φ / v_a) give k = 1; a vehicle turning
     at 0.9 of it gives 0.9."""
-    from flatmpc.mpc.turn_gain import TurnGain
+    from flatmpc.control.mpc.turn_gain import TurnGain
 
     for k_true in (1.0, 0.9):
         tg = TurnGain(9.81, time_constant=30.0, tol=1e-4)
@@ -623,7 +623,7 @@ def test_reset_restores_the_adapted_step_size(paper_scenario, paper_trajectory):
     """OSQP adapts its step size ρ during a run; a reset restores the set-up ρ, so a run
     after a reset solves as a new controller's first run does (the compiled controller,
     whose state is static, flies a campaign's flights one after another)."""
-    from flatmpc.modes import make_controller
+    from flatmpc.control.modes import make_controller
 
     sc, tr = paper_scenario, paper_trajectory
     z = tr.flat(np.array([tr.t0 + 40.0]))[0]
@@ -648,8 +648,8 @@ def test_reset_restores_the_adapted_step_size(paper_scenario, paper_trajectory):
 def test_the_standalone_qp_defaults_are_the_controller_settings_defaults():
     """LinearMPC has OSQP defaults of its own (it is usable without a scenario); they are
     the documented defaults of ``controller.osqp_*``, which the C export also carries."""
-    from flatmpc.mpc import DEFAULT_OSQP
-    from flatmpc.scenario import ControllerSettings
+    from flatmpc.control.mpc import DEFAULT_OSQP
+    from flatmpc.settings.scenario import ControllerSettings
 
     s = ControllerSettings()
     assert DEFAULT_OSQP["max_iter"] == s.osqp_max_iter

@@ -11,12 +11,12 @@ import numpy as np
 import pytest
 
 from flatmpc.errors import ScenarioError
-from flatmpc.linearize import dare_batch
-from flatmpc.mpc import PathMPC
-from flatmpc.mpc.qp import LinearMPC
-from flatmpc.runner import run_case
-from flatmpc.scenario import ControllerSettings
-from flatmpc.wind import parse_wind
+from flatmpc.control.mpc.linearize import dare_batch
+from flatmpc.control.mpc import PathMPC
+from flatmpc.control.mpc.qp import LinearMPC
+from flatmpc.sim.runner import run_case
+from flatmpc.settings.scenario import ControllerSettings
+from flatmpc.settings.wind import parse_wind
 
 
 def _rot(theta: float) -> np.ndarray:

@@ -10,8 +10,8 @@ import pytest
 from scipy.interpolate import make_interp_spline
 
 from flatmpc.errors import ScenarioError
-from flatmpc.pathfollow import ClosestPoint, Retimer, RetimingPolicy
-from flatmpc.trajectory import Trajectory
+from flatmpc.control.closest_point import ClosestPoint, Retimer, RetimingPolicy
+from flatmpc.planning.trajectory import Trajectory
 
 TOL_TAU = 1e-6      # s, on the closest-point time
 TOL_DIST = 1e-6     # m, on the distance to the path

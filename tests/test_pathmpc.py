@@ -15,15 +15,15 @@ import numpy as np
 import pytest
 
 from flatmpc.errors import ScenarioError
-from flatmpc.guidance import L1Guidance
-from flatmpc.linearize import air_relative_reference
-from flatmpc.metrics import compute_metrics, path_distance, polyline_distance
-from flatmpc.modes import make_controller
-from flatmpc.mpc import PathMPC, PathSettings, SpeedLinearMPC, SpeedMPC
-from flatmpc.plant import UAV3DOFPlant
-from flatmpc.sim import simulate
-from flatmpc.varsampling import alpha_linearization
-from flatmpc.wind import parse_wind
+from flatmpc.control.l1 import L1Guidance
+from flatmpc.control.mpc.linearize import air_relative_reference
+from flatmpc.sim.metrics import compute_metrics, path_distance, polyline_distance
+from flatmpc.control.modes import make_controller
+from flatmpc.control.mpc import PathMPC, PathSettings, SpeedLinearMPC, SpeedMPC
+from flatmpc.sim.plant import UAV3DOFPlant
+from flatmpc.sim.loop import simulate
+from flatmpc.control.mpc.varsampling import alpha_linearization
+from flatmpc.settings.wind import parse_wind
 
 SHORT_S = 40.0          # s of the paper reference flown by the closed-loop tests (to past WP1)
 TOL_U = 1e-4            # agreement of commands that solve the same QP (OSQP eps 1e-5)
@@ -363,7 +363,7 @@ def test_osqp_max_iter_bounds_every_qp_and_names_its_field(paper_scenario, paper
     controller: at 1 the steps stop at the limit (status ``MAX_ITER``, last iterate
     applied) where the default's converge, and still fly commands within the limits; 0 is
     refused."""
-    from flatmpc.controller import SolverStatus
+    from flatmpc.control.base import SolverStatus
 
     with pytest.raises(ScenarioError, match="osqp_max_iter: expected an integer >= 1, got 0"):
         dataclasses.replace(paper_scenario.controller, osqp_max_iter=0)

@@ -11,12 +11,12 @@ from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
-from flatmpc import mission_shapes as shapes
+from flatmpc.planning import shapes
 from flatmpc.errors import InfeasibleTrajectoryError, ScenarioError
-from flatmpc.limits import Limits
+from flatmpc.settings.limits import Limits
 from flatmpc.models.uav3dof import UAV3DOF
-from flatmpc.planner import plan, verify
-from flatmpc.scenario import Mission, PlannerSettings
+from flatmpc.planning.planner import plan, verify
+from flatmpc.settings.scenario import Mission, PlannerSettings
 
 WAYPOINT_TOL = 1e-6   # m
 

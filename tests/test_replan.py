@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from flatmpc.planner import plan
-from flatmpc.runner import references_from_meta, run_case
-from flatmpc.scenario import Event, load_scenario
+from flatmpc.planning.planner import plan
+from flatmpc.sim.runner import references_from_meta, run_case
+from flatmpc.settings.scenario import Event, load_scenario
 
 SCENARIOS = __import__("pathlib").Path(__file__).resolve().parents[1] / "scenarios"
 

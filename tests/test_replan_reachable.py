@@ -16,10 +16,10 @@ import math
 import numpy as np
 import pytest
 
-from flatmpc.modes import MODE_NAMES
-from flatmpc.runner import replan_attempts, run_case
-from flatmpc.scenario import Event
-from flatmpc.wind import Wind
+from flatmpc.control.modes import MODE_NAMES
+from flatmpc.sim.runner import replan_attempts, run_case
+from flatmpc.settings.scenario import Event
+from flatmpc.settings.wind import Wind
 
 EVENT_S = 55.0        # time of the event [s], in the first half of the paper mission
 LATENCY_S = 1.0       # the replanning controller's look-ahead (ReplanningController default)

@@ -17,8 +17,8 @@ import pytest
 from flatmpc.cli import join_negative_values
 from flatmpc.commands.simulate import parse_start
 from flatmpc.errors import ScenarioError
-from flatmpc.runner import run_case
-from flatmpc.wind import Wind, parse_wind
+from flatmpc.sim.runner import run_case
+from flatmpc.settings.wind import Wind, parse_wind
 
 #: Largest waypoint miss after the capture on the 3-DOF plant (issue 13) [m].
 CAPTURE_MISS_M = 2.0
@@ -134,7 +134,7 @@ def test_moderate_turbulence_is_bounded_by_the_bank_rate(paper_scenario):
     ``path`` moves at its rate limit in two thirds of the steps (3.86 m rms; L1 4.33 m at
     the limit in 95 %); under 0.1 rad/s, everything else the same, ``path`` flies 0.93 m
     and L1 3.20 m: the MPC meets half of L1's error once it has the roll authority."""
-    from flatmpc.planner import plan
+    from flatmpc.planning.planner import plan
 
     sc = _with_sim(paper_scenario, plant="6dof", gusts="moderate", seed=0)
     sc = sc.with_(limits=dataclasses.replace(sc.limits, bank_rate=0.1))
@@ -151,7 +151,7 @@ def test_6dof_turn_gain_is_identified_and_shrinks_the_calm_floor(paper_scenario,
     """The Aerosonde under its autopilot turns at 0.94 of the coordinated-turn rate; the
     runner identifies it (1 for the 3-DOF plant) and the bank map removes the standing
     turn error: calm 6-DOF path error 0.63 m rms with k = 1, 0.24 m with k identified."""
-    from flatmpc.runner import identified
+    from flatmpc.sim.runner import identified
 
     sc = _with_sim(paper_scenario, plant="6dof", wind="0@0", gusts="none")
     k6 = identified(sc, paper_trajectory).controller.turn_gain
@@ -171,7 +171,7 @@ def test_response_delay_is_identified_and_led(paper_scenario, paper_trajectory):
     rms without the lead, 0.064 m with it. In moderate turbulence (4 m/s from the
     north-east, seed 0) with the default lead (turn delay and gust lag) ``path`` stays
     under half of L1's error."""
-    from flatmpc.runner import identified
+    from flatmpc.sim.runner import identified
 
     sc = _with_sim(paper_scenario, plant="6dof")
     d6 = identified(sc, paper_trajectory).controller.response_delay_s
@@ -209,9 +209,9 @@ def test_gust_lag_is_identified_on_the_plant():
     """A side-wind step: the Aerosonde weathercocks into it, so the drift the model sees
     answers 0.3 s late (at 23 m/s: 0.31 s); the 3-DOF plant's drift is the model's (0).
     The plant is left in calm air."""
-    from flatmpc.fixedwing_plant import FixedWingPlant
-    from flatmpc.mpc.turn_gain import identify_gust_lag
-    from flatmpc.plant import UAV3DOFPlant
+    from flatmpc.sim.fixedwing import FixedWingPlant
+    from flatmpc.control.mpc.turn_gain import identify_gust_lag
+    from flatmpc.sim.plant import UAV3DOFPlant
 
     p3 = UAV3DOFPlant(wind=Wind(2.0, 1.0))
     assert identify_gust_lag(p3, 23.0) == 0.0
@@ -226,7 +226,7 @@ def test_gust_lag_is_led_in_moderate_turbulence(paper_scenario, paper_trajectory
     """The calm-air moderate-turbulence flight (6-DOF, seed 1) that held ``path``'s p95
     above L1's in the campaign: 6.12 m rms with the lead of the turn delay alone (0.2 s),
     3.01 m with the gust lag added (0.5 s); L1 flies 3.76 m (measured 2026-12-19)."""
-    from flatmpc.runner import identified
+    from flatmpc.sim.runner import identified
 
     sc = _with_sim(paper_scenario, plant="6dof", gusts="moderate", seed=1)
     assert identified(sc, paper_trajectory).controller.gust_lag_s == pytest.approx(0.3)
@@ -239,7 +239,7 @@ def test_measurement_delay_is_part_of_the_identified_lead(paper_scenario, paper_
     """A measurement ``delay_steps`` control periods old is led as well: on the 3-DOF plant
     (no turn delay) with a 3-step delay the lead is 0.03 s, and the ``path`` flight's
     error falls from 0.0194 to 0.0086 m rms (measured 2026-12-19)."""
-    from flatmpc.runner import identified
+    from flatmpc.sim.runner import identified
 
     sc = _with_sim(paper_scenario, delay_steps=3)
     assert identified(sc, paper_trajectory).controller.response_delay_s == pytest.approx(0.03)
@@ -253,7 +253,7 @@ def test_lead_is_the_constant_turn_in_the_current_wind(paper_scenario, paper_tra
     """``MPCController._lead`` against the integrated model: airspeed, bank and wind held."""
     from scipy.integrate import solve_ivp
 
-    from flatmpc.modes import make_controller
+    from flatmpc.control.modes import make_controller
 
     sc = _with_controller(paper_scenario, response_delay_s=0.7, turn_gain=0.9)
     c = make_controller("path", sc, paper_trajectory)

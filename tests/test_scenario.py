@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from flatmpc.errors import ScenarioError
-from flatmpc.scenario import builtin_names, load_scenario
-from flatmpc.wind import Wind, parse_wind
+from flatmpc.settings.scenario import builtin_names, load_scenario
+from flatmpc.settings.wind import Wind, parse_wind
 
 GOOD = """
 [mission]

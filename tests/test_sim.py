@@ -9,14 +9,14 @@ import pytest
 from scipy.interpolate import make_interp_spline
 
 from flatmpc.errors import ScenarioError
-from flatmpc.limits import Limits
-from flatmpc.metrics import compute_metrics, path_distance
-from flatmpc.mpc import TrackingMPC
-from flatmpc.plant import UAV3DOFPlant
-from flatmpc.scenario import ControllerSettings
-from flatmpc.sim import SimResult, simulate
-from flatmpc.trajectory import Trajectory
-from flatmpc.wind import Wind
+from flatmpc.settings.limits import Limits
+from flatmpc.sim.metrics import compute_metrics, path_distance
+from flatmpc.control.mpc import TrackingMPC
+from flatmpc.sim.plant import UAV3DOFPlant
+from flatmpc.settings.scenario import ControllerSettings
+from flatmpc.sim.loop import SimResult, simulate
+from flatmpc.planning.trajectory import Trajectory
+from flatmpc.settings.wind import Wind
 
 LIMITS = Limits()
 #: The chapter's literal problem (8.18)–(8.19): Np = 7 at Te, no terminal cost, no wind model.
@@ -169,7 +169,7 @@ def test_bad_simulation_arguments(short_ref):
 # --------------------------------------------------------------------------- the paper
 @pytest.mark.slow
 def test_paper_trajectory_without_wind_is_followed_to_its_end(paper_scenario, paper_trajectory):
-    from flatmpc.runner import run_case
+    from flatmpc.sim.runner import run_case
 
     res, m = run_case(paper_scenario, paper_trajectory)
     assert m.completed
@@ -181,7 +181,7 @@ def test_paper_trajectory_without_wind_is_followed_to_its_end(paper_scenario, pa
 
 @pytest.mark.slow
 def test_paper_trajectory_under_5_m_s_from_the_east(paper_scenario, paper_trajectory):
-    from flatmpc.runner import run_case
+    from flatmpc.sim.runner import run_case
 
     sc = paper_scenario.with_(simulation=dataclasses.replace(
         paper_scenario.simulation, wind=Wind.from_meteo(5.0, np.pi / 2)))
@@ -212,9 +212,9 @@ def test_default_start_is_on_the_flown_reference_under_a_strong_headwind(short_s
     """Under 8 m/s from the north the short reference (flown north at ~25 m/s) is re-timed
     (σ < 1): the default start takes the airspeed and crab of that re-timed reference,
     so the flight starts without a transient."""
-    from flatmpc.planner import plan
-    from flatmpc.runner import run_case
-    from flatmpc.scenario import load_scenario
+    from flatmpc.planning.planner import plan
+    from flatmpc.sim.runner import run_case
+    from flatmpc.settings.scenario import load_scenario
 
     sc = load_scenario(short_scenario)
     sc = sc.with_(simulation=dataclasses.replace(sc.simulation, wind=Wind.from_meteo(8.0, 0.0)))
@@ -234,7 +234,7 @@ def test_simulate_command_writes_result_csv_metrics_and_figures(short_scenario, 
     import json
 
     from flatmpc.cli import main
-    from flatmpc.io import load_result
+    from flatmpc.formats.results import load_result
 
     out = tmp_path / "run"
     assert main(["simulate", str(short_scenario), "--wind", "3@90", "--out", str(out), "--json"]) == 0
@@ -256,7 +256,7 @@ def test_simulate_command_writes_result_csv_metrics_and_figures(short_scenario, 
 
 
 def test_simulate_command_errors_are_one_line(short_scenario, capsys, monkeypatch):
-    from flatmpc import modes
+    from flatmpc.control import modes
     from flatmpc.cli import main
 
     assert main(["simulate", str(short_scenario), "--wind", "5@"]) == 2

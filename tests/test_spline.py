@@ -7,7 +7,7 @@ import pytest
 from scipy.integrate import quad
 from scipy.interpolate import BSpline
 
-from flatmpc.spline import basis_matrix, clamped_knots, derivative_gram
+from flatmpc.planning.spline import basis_matrix, clamped_knots, derivative_gram
 
 
 def test_clamped_knots_structure():

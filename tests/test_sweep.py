@@ -17,7 +17,7 @@ import pytest
 
 from flatmpc import sweep as S
 from flatmpc.errors import ScenarioError
-from flatmpc.metrics import Metrics
+from flatmpc.sim.metrics import Metrics
 
 EXACT = 1e-9          # truncated spline against the original (rounding of knot insertion)
 SHORT_S = 6.0         # flight length of the back-end and resume tests [s]
@@ -159,7 +159,7 @@ def test_expansion_ids_are_unique_and_repeatable(small_spec, short_ref):
 def test_scenario_digest_sees_settings_not_the_swept_wind(paper_scenario):
     import dataclasses
 
-    from flatmpc.wind import Wind
+    from flatmpc.settings.wind import Wind
 
     d = S.scenario_digest(paper_scenario)
     windy = paper_scenario.with_(simulation=dataclasses.replace(paper_scenario.simulation,
@@ -191,8 +191,8 @@ def test_truncated_reference_is_the_same_curve(paper_trajectory):
 
 
 def test_truncated_climbing_reference_keeps_its_altitude_profile(paper_scenario):
-    from flatmpc.planner import plan
-    from flatmpc.scenario import Mission
+    from flatmpc.planning.planner import plan
+    from flatmpc.settings.scenario import Mission
 
     wps = paper_scenario.mission.waypoints.copy()
     wps[:, 2] = [170.0, 190.0, 200.0, 200.0, 190.0, 180.0, 170.0, 160.0]
@@ -342,8 +342,7 @@ def test_a_run_that_raises_is_recorded_not_raised(small_spec, short_ref, tmp_pat
 
 
 def test_a_mode_not_available_gives_failed_rows(paper_scenario, short_ref, tmp_path, monkeypatch):
-    from flatmpc import modes
-
+    from flatmpc.control import modes
     monkeypatch.delitem(modes.MODES, "l1", raising=False)      # a registered name, no factory
     spec = S.SweepSpec(paper_scenario, modes=("l1",), duration_s=SHORT_S)
     res = S.run_sweep(spec, tmp_path, trajectory=short_ref, workers=0)
@@ -430,7 +429,7 @@ def test_progress_line_counts_and_time_left():
 
 
 def test_report_of_a_partial_table_says_so(small_spec, short_ref, serial_rows, tmp_path):
-    from flatmpc.report import summarise, write_report
+    from flatmpc.sweep.report import summarise, write_report
 
     rows = serial_rows[:3]
     s = summarise(rows, ["tracking"])

@@ -5,10 +5,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from flatmpc import linearize
-from flatmpc.planner import plan
-from flatmpc.mpc import PathMPC
-from flatmpc.scenario import load_scenario
+from flatmpc.control.mpc import linearize
+from flatmpc.planning.planner import plan
+from flatmpc.control.mpc import PathMPC
+from flatmpc.settings.scenario import load_scenario
 
 
 def test_weights_of_every_cell_match_each_cells_own_and_follow_the_wind(monkeypatch):

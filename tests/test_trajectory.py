@@ -7,7 +7,7 @@ import pytest
 from scipy.integrate import quad
 
 from flatmpc.errors import TrajectoryFileError
-from flatmpc.trajectory import Trajectory
+from flatmpc.planning.trajectory import Trajectory
 
 
 def test_arc_length_against_quadrature(paper_trajectory):
@@ -71,7 +71,7 @@ def test_a_flat_output_that_stops_still_builds():
     unverified planner iterate) must not crash the arc-length tables."""
     from scipy.interpolate import BSpline
 
-    from flatmpc.spline import clamped_knots
+    from flatmpc.planning.spline import clamped_knots
 
     knots = clamped_knots(np.array([0.0, 10.0]), 5)
     c = np.zeros((6, 2))

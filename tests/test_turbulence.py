@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from flatmpc.errors import ScenarioError
-from flatmpc.turbulence import DRYDEN_TABLE, DrydenTurbulence, altitude_band_for
+from flatmpc.sim.turbulence import DRYDEN_TABLE, DrydenTurbulence, altitude_band_for
 
 RMS_SAMPLED = 0.15      # long seeded run vs σ
 RMS_EXACT = 0.01        # stationary RMS of the discrete process vs σ (ZOH error O(dt V/L))

@@ -8,7 +8,7 @@ from hypothesis import strategies as st
 from scipy.interpolate import BSpline
 
 from flatmpc.models.uav3dof import G, UAV3DOF
-from flatmpc.spline import clamped_knots
+from flatmpc.planning.spline import clamped_knots
 
 RTOL = 1e-6
 SYS = UAV3DOF()
@@ -73,7 +73,7 @@ def test_input_rate_matches_finite_differences(seed):
     fd = (SYS.input(flags_of(spl, t + h)) - SYS.input(flags_of(spl, t - h))) / (2 * h)
     np.testing.assert_allclose(rate, fd, rtol=1e-5, atol=1e-8)
     # the generic chain-rule default of FlatSystem agrees too
-    from flatmpc.flat import FlatSystem
+    from flatmpc.models.flat import FlatSystem
 
     generic = FlatSystem.input_rate(SYS, flags_of(spl, t))
     np.testing.assert_allclose(generic, rate, rtol=1e-5, atol=1e-8)

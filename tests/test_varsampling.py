@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from flatmpc.errors import ScenarioError
-from flatmpc.flat import FlatSystem
+from flatmpc.models.flat import FlatSystem
 from flatmpc.models.uav3dof import UAV3DOF
-from flatmpc.varsampling import (adaptive_horizon, alpha_linearization, bilinear_step,
+from flatmpc.control.mpc.varsampling import (adaptive_horizon, alpha_linearization, bilinear_step,
                                  f_d_alpha, virtual_times)
 
 TE = 0.05

@@ -1,32 +1,32 @@
 """flatmpc: flat B-spline trajectories and MPC path following for fixed-wing UAVs.
 
 The public API is re-exported here; heavy modules (the 6-DOF model, plotting, sweeps)
-stay in their own modules (``flatmpc.fixedwing_plant``, ``flatmpc.plots``, ``flatmpc.sweep``).
+stay in their own modules (``flatmpc.sim.fixedwing``, ``flatmpc.plots``, ``flatmpc.sweep``).
 """
 
-from .controller import Controller, SolverStatus, StepInfo
-from .errors import (FlatMPCError, InfeasibleTrajectoryError, ResultFileError, ScenarioError,
+from flatmpc.control.base import Controller, SolverStatus, StepInfo
+from flatmpc.errors import (FlatMPCError, InfeasibleTrajectoryError, ResultFileError, ScenarioError,
                      SimulationError, SolverError, SweepError, TrajectoryFileError)
-from .faults import MeasurementGuard, SensorFaults
-from .flat import FlatSystem
-from .geo import DEFAULT_ORIGIN, Origin, to_geodetic, to_local
-from .guidance import L1Guidance
-from .limits import Limits
-from .linearize import LinearizationTable
-from .metrics import Metrics, compute_metrics
-from .missionfiles import MissionFile, read_mission_file
-from .models.uav3dof import UAV3DOF
-from .modes import MODES, make_controller
-from .mpc import LinearMPC, TrackingMPC
-from .pathfollow import ClosestPoint
-from .planner import Plan, plan, plan_scenario, plan_trajectory, verify
-from .plant import Plant, UAV3DOFPlant
-from .replan import ReplanningController
-from .runner import run_case
-from .scenario import Event, Mission, MovingTarget, Scenario, load_scenario
-from .sim import SimResult, simulate
-from .trajectory import Trajectory
-from .wind import Wind
+from flatmpc.sim.sensors import MeasurementGuard, SensorFaults
+from flatmpc.models.flat import FlatSystem
+from flatmpc.geo import DEFAULT_ORIGIN, Origin, to_geodetic, to_local
+from flatmpc.control.l1 import L1Guidance
+from flatmpc.settings.limits import Limits
+from flatmpc.control.mpc.linearize import LinearizationTable
+from flatmpc.sim.metrics import Metrics, compute_metrics
+from flatmpc.formats.missions import MissionFile, read_mission_file
+from flatmpc.models.uav3dof import UAV3DOF
+from flatmpc.control.modes import MODES, make_controller
+from flatmpc.control.mpc import LinearMPC, TrackingMPC
+from flatmpc.control.closest_point import ClosestPoint
+from flatmpc.planning.planner import Plan, plan, plan_scenario, plan_trajectory, verify
+from flatmpc.sim.plant import Plant, UAV3DOFPlant
+from flatmpc.control.replan import ReplanningController
+from flatmpc.sim.runner import run_case
+from flatmpc.settings.scenario import Event, Mission, MovingTarget, Scenario, load_scenario
+from flatmpc.sim.loop import SimResult, simulate
+from flatmpc.planning.trajectory import Trajectory
+from flatmpc.settings.wind import Wind
 
 __version__ = "0.1.0"
 

@@ -15,7 +15,7 @@ from collections.abc import Sequence
 
 from threadpoolctl import threadpool_limits
 
-from .errors import FlatMPCError
+from flatmpc.errors import FlatMPCError
 
 __all__ = ["main", "COMMANDS", "LIST_OPTIONS", "join_negative_values"]
 
@@ -43,7 +43,7 @@ def _version() -> str:
     try:
         return version("flatmpc")
     except PackageNotFoundError:          # pragma: no cover - running from a source tree
-        from . import __version__
+        from flatmpc import __version__
 
         return __version__
 

@@ -34,7 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 import pymap3d
 
-from .errors import ScenarioError
+from flatmpc.errors import ScenarioError
 
 __all__ = ["Origin", "DEFAULT_ORIGIN", "to_local", "to_geodetic"]
 

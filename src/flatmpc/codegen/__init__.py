@@ -6,9 +6,9 @@ describes its files); :func:`build` compiles it; :class:`CompiledController` fli
 compiled controller through flatmpc's simulator (``flatmpc simulate --controller DIR``).
 """
 
-from .build import build, find_library
-from .compiled import CompiledController, manifest_mismatches
-from .generate import EXPORTABLE_MODES, GeneratedProject, generate, trajectory_digest
+from flatmpc.codegen.build import build, find_library
+from flatmpc.codegen.compiled import CompiledController, manifest_mismatches
+from flatmpc.codegen.generate import EXPORTABLE_MODES, GeneratedProject, generate, trajectory_digest
 
 __all__ = ["EXPORTABLE_MODES", "CompiledController", "GeneratedProject", "build",
            "find_library", "generate", "manifest_mismatches", "trajectory_digest"]

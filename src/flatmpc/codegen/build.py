@@ -7,7 +7,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from ..errors import CodegenError
+from flatmpc.errors import CodegenError
 
 __all__ = ["build", "find_library", "toolchain"]
 

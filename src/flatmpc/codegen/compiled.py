@@ -10,11 +10,11 @@ from typing import Any
 
 import numpy as np
 
-from ..controller import Controller, StepInfo
-from ..errors import CodegenError
-from ..trajectory import Trajectory
-from .build import find_library
-from .generate import EXPORTABLE_MODES, trajectory_digest
+from flatmpc.control.base import Controller, StepInfo
+from flatmpc.errors import CodegenError
+from flatmpc.planning.trajectory import Trajectory
+from flatmpc.codegen.build import find_library
+from flatmpc.codegen.generate import EXPORTABLE_MODES, trajectory_digest
 
 __all__ = ["CompiledController", "manifest_mismatches"]
 
@@ -41,7 +41,7 @@ def manifest_mismatches(manifest: dict[str, Any], scenario: Any, trajectory: Tra
 
     A project carries the turn gain, response delay, gust lag and gust filter identified
     for the plant and sensors it was generated for (``flatmpc codegen --plant``); this
-    compares them with those :func:`flatmpc.runner.identified` finds for ``scenario``'s
+    compares them with those :func:`flatmpc.sim.runner.identified` finds for ``scenario``'s
     plant and sensors (e.g. a project made for the 3-DOF plant flown on the 6-DOF one).
 
     Parameters
@@ -60,7 +60,7 @@ def manifest_mismatches(manifest: dict[str, Any], scenario: Any, trajectory: Tra
     list of str
         One sentence per setting that differs by more than 1e-9; empty when they agree.
     """
-    from ..runner import identified
+    from flatmpc.sim.runner import identified
 
     ident = identified(scenario, trajectory).controller
     out = []
@@ -79,7 +79,7 @@ _DOUBLE2 = ctypes.c_double * 2
 
 class CompiledController(Controller):
     """The C controller of a generated and built project, as a
-    :class:`~flatmpc.controller.Controller`.
+    :class:`~flatmpc.control.base.Controller`.
 
     Parameters
     ----------

@@ -2,7 +2,7 @@
 controller of a scenario.
 
 The generator reads the one problem description every MPC mode shares
-(:class:`~flatmpc.mpc.horizon.Problem`, built by the mode's Python controller) and writes:
+(:class:`~flatmpc.control.mpc.horizon.Problem`, built by the mode's Python controller) and writes:
 
 ``flatmpc_data.h``, ``flatmpc_data.c``
     The scenario's numbers: the reference's B-spline (knots and coefficients; C evaluates
@@ -43,9 +43,9 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ScenarioError
-from ..scenario import Scenario
-from ..trajectory import Trajectory
+from flatmpc.errors import ScenarioError
+from flatmpc.settings.scenario import Scenario
+from flatmpc.planning.trajectory import Trajectory
 
 __all__ = ["EXPORTABLE_MODES", "GeneratedProject", "generate", "trajectory_digest"]
 
@@ -139,7 +139,7 @@ def generate(scenario: Scenario, trajectory: Trajectory, mode: str, out: str | P
     scenario : Scenario
         Limits, controller settings and (for the benchmark's flight) the simulation's wind.
         The controller's ``"identify"`` and ``"auto"`` settings (turn gain, response
-        delay, gust lag, gust filter) are resolved first (:func:`~flatmpc.runner.identified`).
+        delay, gust lag, gust filter) are resolved first (:func:`~flatmpc.sim.runner.identified`).
     trajectory : Trajectory
         The planned reference (3-DOF UAV flat system).
     mode : {"tracking", "path", "speed-linear"}
@@ -157,9 +157,9 @@ def generate(scenario: Scenario, trajectory: Trajectory, mode: str, out: str | P
     ScenarioError
         A mode or setting the C export does not support, or an existing ``out``.
     """
-    from .. import __version__
-    from ..modes import make_controller
-    from ..runner import identified, join_state
+    from flatmpc import __version__
+    from flatmpc.control.modes import make_controller
+    from flatmpc.sim.runner import identified, join_state
 
     out = Path(out)
     if out.exists() and any(out.iterdir()) and not force:

@@ -10,7 +10,7 @@ from pathlib import Path
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    from ..codegen import EXPORTABLE_MODES
+    from flatmpc.codegen import EXPORTABLE_MODES
 
     p = sub.add_parser(
         "codegen", help="generate the embedded C controller of a scenario (CMake project)",
@@ -40,11 +40,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..codegen import build, generate
-    from ..planner import plan
-    from ..scenario import load_scenario
-    from . import print_warnings
-    from .simulate import _override
+    from flatmpc.codegen import build, generate
+    from flatmpc.planning.planner import plan
+    from flatmpc.settings.scenario import load_scenario
+    from flatmpc.commands import print_warnings
+    from flatmpc.commands.simulate import _override
 
     for name in ("gusts", "noise", "delay_steps", "nan_rate", "outlier_rate", "seed"):
         setattr(args, name, None)
@@ -52,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
     if args.check_termination is not None:
         import dataclasses
 
-        from ..errors import ScenarioError
+        from flatmpc.errors import ScenarioError
 
         try:
             sc = sc.with_(controller=dataclasses.replace(

@@ -19,7 +19,7 @@ from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any
 
-from ..errors import ScenarioError
+from flatmpc.errors import ScenarioError
 
 __all__ = ["add_parser", "run", "CASES"]
 
@@ -57,10 +57,10 @@ def _fly(case: tuple, plant: str, traj_data: dict) -> dict[str, Any]:
     """Worker: fly one case; returns the result as a dict and the metrics."""
     from threadpoolctl import threadpool_limits
 
-    from ..runner import run_case
-    from ..scenario import load_scenario
-    from ..trajectory import Trajectory
-    from ..wind import Wind
+    from flatmpc.sim.runner import run_case
+    from flatmpc.settings.scenario import load_scenario
+    from flatmpc.planning.trajectory import Trajectory
+    from flatmpc.settings.wind import Wind
 
     cid, title, scen, mode, wspeed, wfrom, path_start = case
     with threadpool_limits(limits=1, user_api="blas"):
@@ -75,14 +75,14 @@ def _fly(case: tuple, plant: str, traj_data: dict) -> dict[str, Any]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..io import atomic_write_text, save_result, save_trajectory, write_flight_csv, write_json
-    from ..modes import MODES
-    from ..planner import plan
-    from ..plots.flight import plot_errors_inputs, plot_flight_3d, plot_flights_3d
-    from ..plots.trajectory import plot_reference_inputs, plot_reference_path
-    from ..scenario import load_scenario
-    from ..sim import SimResult
-    from .trajectory import plan_summary
+    from flatmpc.formats.results import atomic_write_text, save_result, save_trajectory, write_flight_csv, write_json
+    from flatmpc.control.modes import MODES
+    from flatmpc.planning.planner import plan
+    from flatmpc.plots.flight import plot_errors_inputs, plot_flight_3d, plot_flights_3d
+    from flatmpc.plots.trajectory import plot_reference_inputs, plot_reference_path
+    from flatmpc.settings.scenario import load_scenario
+    from flatmpc.sim.loop import SimResult
+    from flatmpc.commands.trajectory import plan_summary
 
     plants = [p.strip() for p in args.plants.split(",") if p.strip()]
     for p in plants:

@@ -1,7 +1,7 @@
 """``flatmpc simulate``: plan a scenario's reference, fly it in closed loop, report metrics.
 
 A scenario that replans (``[[events]]`` or a ``[moving_target]``) adds ``replans`` to the
-summary (one entry per attempt, :func:`~flatmpc.runner.replan_attempts`; the key is
+summary (one entry per attempt, :func:`~flatmpc.sim.runner.replan_attempts`; the key is
 absent for a scenario that does not replan), and every rejected replan is a warning line
 on stderr: the vehicle kept its reference, which the metrics alone do not show.
 """
@@ -19,14 +19,14 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import ScenarioError
-from ..runner import make_plant, replan_attempts, run_case  # noqa: F401  (re-exported for callers)
+from flatmpc.errors import ScenarioError
+from flatmpc.sim.runner import make_plant, replan_attempts, run_case  # noqa: F401  (re-exported for callers)
 
 __all__ = ["add_parser", "make_plant", "parse_start", "rejection_warnings", "run", "run_case"]
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    from ..modes import MODE_NAMES
+    from flatmpc.control.modes import MODE_NAMES
 
     p = sub.add_parser("simulate", help="fly the reference in closed loop and report metrics",
                        description="Plan the reference of SCENARIO, fly it in closed loop with the "
@@ -87,7 +87,7 @@ def parse_start(text: str) -> tuple[np.ndarray, float | None]:
 
 def parse_noise(text: str) -> tuple[float, ...]:
     """``"SX,SY,SPSI,SH,SVA,SPHI"`` → the standard deviations as floats (their count and
-    signs are checked by :class:`~flatmpc.scenario.SimulationSettings`).
+    signs are checked by :class:`~flatmpc.settings.scenario.SimulationSettings`).
 
     Raises :class:`ScenarioError` naming ``--noise`` for a value that is not a number.
     """
@@ -98,14 +98,14 @@ def parse_noise(text: str) -> tuple[float, ...]:
 
 
 def rejection_warnings(attempts: Sequence[dict[str, Any]]) -> list[str]:
-    """One line per rejected replan of ``attempts`` (:func:`~flatmpc.runner.replan_attempts`):
+    """One line per rejected replan of ``attempts`` (:func:`~flatmpc.sim.runner.replan_attempts`):
     ``warning: replan at t=35.0 s rejected: <reason>; kept the current reference``."""
     return [f"warning: replan at t={a['t']:.1f} s rejected: {' '.join(a['reason'].split())}; "
             f"kept the current reference" for a in attempts if not a["ok"]]
 
 
 def _override(sc: Any, args: argparse.Namespace) -> Any:
-    from ..wind import parse_wind
+    from flatmpc.settings.wind import parse_wind
 
     sim = sc.simulation
     if args.wind is not None:
@@ -137,17 +137,17 @@ def _override(sc: Any, args: argparse.Namespace) -> Any:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..modes import MODES
-    from ..planner import plan
-    from ..scenario import load_scenario
+    from flatmpc.control.modes import MODES
+    from flatmpc.planning.planner import plan
+    from flatmpc.settings.scenario import load_scenario
 
-    from . import print_warnings
+    from flatmpc.commands import print_warnings
 
     sc = _override(load_scenario(args.scenario), args)
     print_warnings("simulate", sc)
     factory: Any = None
     if args.controller is not None:
-        from ..codegen import CompiledController
+        from flatmpc.codegen import CompiledController
 
         probe = CompiledController.manifest_of(args.controller)
         if args.mode is not None and args.mode != probe["mode"]:
@@ -158,13 +158,13 @@ def run(args: argparse.Namespace) -> int:
         factory = lambda scenario, trajectory: CompiledController(ctrl_dir, trajectory)  # noqa: E731
     args.mode = args.mode or "tracking"
     if args.mode not in MODES:
-        from ..modes import make_controller
+        from flatmpc.control.modes import make_controller
 
         make_controller(args.mode, sc, None)  # type: ignore[arg-type]  # raises "not available yet"
     start, heading = parse_start(args.start) if args.start is not None else (None, None)
     traj = plan(sc.mission, sc.limits, sc.planner).trajectory.with_origin(sc.origin)
     if args.controller is not None:
-        from ..codegen.compiled import manifest_mismatches
+        from flatmpc.codegen.compiled import manifest_mismatches
 
         for line in manifest_mismatches(probe, sc, traj, args.controller):
             print(f"flatmpc simulate: warning: {line}", file=sys.stderr)
@@ -181,7 +181,7 @@ def run(args: argparse.Namespace) -> int:
         for line in rejection_warnings(attempts):
             print(f"flatmpc simulate: {line}", file=sys.stderr)
     if args.mode == "tracking":
-        from ..linearize import LinearizationTable
+        from flatmpc.control.mpc.linearize import LinearizationTable
 
         # the linearization-error bound (8.17) per Voronoi cell of the nominal table, by sampling
         c = sc.controller
@@ -192,9 +192,9 @@ def run(args: argparse.Namespace) -> int:
                                     "error_bound_max": float(np.max(eb.max_norm[ok])),
                                     "error_bound_median": float(np.median(eb.max_norm[ok]))}
     if args.out:
-        from ..geodata import write_flight_geodata
-        from ..io import save_result, save_trajectory, write_flight_csv, write_json
-        from ..plots.flight import plot_altitude, plot_errors_inputs, plot_flight_3d
+        from flatmpc.formats.geodata import write_flight_geodata
+        from flatmpc.formats.results import save_result, save_trajectory, write_flight_csv, write_json
+        from flatmpc.plots.flight import plot_altitude, plot_errors_inputs, plot_flight_3d
 
         out = Path(args.out)
         out.mkdir(parents=True, exist_ok=True)
@@ -210,19 +210,19 @@ def run(args: argparse.Namespace) -> int:
         if "h_ref" in res.extras:
             plot_altitude(res, out / "altitude.png", title)
         if traj.origin is not None:
-            from ..plots.geo import plot_flight_map
+            from flatmpc.plots.geo import plot_flight_map
 
             plot_flight_map(res, traj, out / "map.png", title,
                             note=f"max waypoint miss {met.max_waypoint_miss_m:.3g} m\n"
                                  f"path error rms {met.path_error_rms_m:.3g} m, "
                                  f"max {met.path_error_max_m:.3g} m")
         if args.mode in ("path", "speed", "speed-linear"):
-            from ..plots.pathfollow import plot_retiming
+            from flatmpc.plots.pathfollow import plot_retiming
 
             plot_retiming(res, out / "retiming.png", title)
         if "replan" in res.meta:
-            from ..plots.replan import plot_replanned_flight
-            from ..runner import references_from_meta
+            from flatmpc.plots.replan import plot_replanned_flight
+            from flatmpc.sim.runner import references_from_meta
 
             plot_replanned_flight(res, references_from_meta(res.meta), out / "replanning.png", title)
     if args.json:

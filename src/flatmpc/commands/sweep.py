@@ -18,7 +18,7 @@ from collections.abc import Iterator
 from pathlib import Path
 from typing import IO, Any
 
-from ..errors import SweepError
+from flatmpc.errors import SweepError
 
 __all__ = ["add_parser", "run", "ProgressLine", "OPTIONS"]
 
@@ -40,7 +40,7 @@ OPTIONS = {
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    from ..modes import MODE_NAMES
+    from flatmpc.control.modes import MODE_NAMES
 
     p = sub.add_parser(
         "sweep", help="fly many winds, gusts, seeds and starts; table + report",
@@ -157,9 +157,9 @@ def build_spec(args: argparse.Namespace) -> Any:
     Errors are :class:`~flatmpc.errors.SweepError` naming the library's field; run this
     inside :func:`named_options` to have them name the option.
     """
-    from ..modes import MODE_NAMES
-    from ..scenario import load_scenario
-    from ..sweep import (
+    from flatmpc.control.modes import MODE_NAMES
+    from flatmpc.settings.scenario import load_scenario
+    from flatmpc.sweep import (
         GUST_PRESETS,
         SweepSpec,
         parse_directions,
@@ -168,7 +168,7 @@ def build_spec(args: argparse.Namespace) -> Any:
         parse_starts,
     )
 
-    from . import print_warnings
+    from flatmpc.commands import print_warnings
 
     sc = load_scenario(args.scenario)
     print_warnings("sweep", sc)
@@ -192,9 +192,9 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from ..errors import ScenarioError
-    from ..io import save_trajectory, write_json
-    from ..sweep import plan_reference, run_sweep
+    from flatmpc.errors import ScenarioError
+    from flatmpc.formats.results import save_trajectory, write_json
+    from flatmpc.sweep import plan_reference, run_sweep
 
     if args.workers is not None and args.workers < 0:
         raise ScenarioError(f"--workers: expected an integer >= 0, got {args.workers}")
@@ -229,7 +229,7 @@ def _run(args: argparse.Namespace) -> int:
     for e in res.lost_errors:
         print(f"  lost: {e}", file=sys.stderr)
     if not args.no_report:
-        from ..report import write_report
+        from flatmpc.sweep.report import write_report
 
         rep = write_report(out, spec, traj, command=command)
         print(f"wrote {rep} and its figures")

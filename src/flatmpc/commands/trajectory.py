@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import ScenarioError
+from flatmpc.errors import ScenarioError
 
 __all__ = ["add_parser", "run", "plan_summary"]
 
@@ -36,7 +36,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def plan_summary(plan, origin=None) -> dict:  # noqa: ANN001 - a planner.Plan, a geo.Origin
-    """The JSON summary of a :class:`~flatmpc.planner.Plan` (keys documented in the README):
+    """The JSON summary of a :class:`~flatmpc.planning.planner.Plan` (keys documented in the README):
     ``origin`` is ``{lat, lon, alt}`` (``None`` when unknown), ``waypoints`` the mission's
     waypoints in the local frame as ``[north, east, altitude]`` (the start not included)."""
     r, tr = plan.report, plan.trajectory
@@ -76,10 +76,10 @@ def samples_csv(traj, rate: float) -> str:  # noqa: ANN001 - a Trajectory
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..io import atomic_write_text, save_trajectory
-    from ..planner import plan
-    from ..scenario import load_scenario
-    from . import print_warnings
+    from flatmpc.formats.results import atomic_write_text, save_trajectory
+    from flatmpc.planning.planner import plan
+    from flatmpc.settings.scenario import load_scenario
+    from flatmpc.commands import print_warnings
 
     sc = load_scenario(args.scenario)
     print_warnings("trajectory", sc)
@@ -89,8 +89,8 @@ def run(args: argparse.Namespace) -> int:
     traj = p.trajectory.with_origin(sc.origin)
     summary = plan_summary(p, sc.origin)
     if args.out:
-        from ..geodata import write_reference_geojson
-        from ..plots.trajectory import (plot_reference_altitude, plot_reference_inputs,
+        from flatmpc.formats.geodata import write_reference_geojson
+        from flatmpc.plots.trajectory import (plot_reference_altitude, plot_reference_inputs,
                                         plot_reference_path)
 
         out = Path(args.out)
@@ -106,8 +106,8 @@ def run(args: argparse.Namespace) -> int:
     if args.samples:
         atomic_write_text(Path(args.samples), samples_csv(p.trajectory, args.rate))
     if args.export_plan:
-        from ..geodata import origin_of
-        from ..missionfiles import plan_from_trajectory, write_plan
+        from flatmpc.formats.geodata import origin_of
+        from flatmpc.formats.missions import plan_from_trajectory, write_plan
 
         origin, src = origin_of(traj)
         if src == "default":

@@ -6,7 +6,7 @@ import argparse
 import json
 import math
 
-from ..errors import ScenarioError
+from flatmpc.errors import ScenarioError
 
 __all__ = ["add_parser", "run"]
 
@@ -21,7 +21,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..models.fixedwing import trim
+    from flatmpc.models.fixedwing import trim
 
     if not math.isfinite(args.airspeed) or args.airspeed <= 0:
         raise ScenarioError(f"--airspeed: expected a finite airspeed > 0 m/s, got {args.airspeed}")

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import root
 
-from ..errors import ScenarioError
+from flatmpc.errors import ScenarioError
 
 __all__ = [
     "FixedWingParams", "AEROSONDE", "TrimResult", "TransferFunctions", "STATE_NAMES",

@@ -11,11 +11,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..limits import Limits
-from ..metrics import path_distance
-from ..sim import SimResult
-from ..trajectory import Trajectory
-from .style import LIMIT_STYLE, plt, save_figure
+from flatmpc.settings.limits import Limits
+from flatmpc.sim.metrics import path_distance
+from flatmpc.sim.loop import SimResult
+from flatmpc.planning.trajectory import Trajectory
+from flatmpc.plots.style import LIMIT_STYLE, plt, save_figure
 
 __all__ = ["plot_errors_inputs", "plot_flight_3d", "plot_flights_3d", "plot_altitude"]
 

@@ -14,10 +14,10 @@ from pathlib import Path
 import numpy as np
 from matplotlib.ticker import FuncFormatter
 
-from ..geo import Origin, to_geodetic
-from ..sim import SimResult
-from ..trajectory import Trajectory
-from .style import plt, save_figure
+from flatmpc.geo import Origin, to_geodetic
+from flatmpc.sim.loop import SimResult
+from flatmpc.planning.trajectory import Trajectory
+from flatmpc.plots.style import plt, save_figure
 
 __all__ = ["plot_flight_map"]
 

@@ -11,8 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..sim import SimResult
-from .style import plt, save_figure
+from flatmpc.sim.loop import SimResult
+from flatmpc.plots.style import plt, save_figure
 
 __all__ = ["plot_retiming", "plot_retiming_compare"]
 

@@ -6,9 +6,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..sim import SimResult
-from ..trajectory import Trajectory
-from .style import plt, save_figure
+from flatmpc.sim.loop import SimResult
+from flatmpc.planning.trajectory import Trajectory
+from flatmpc.plots.style import plt, save_figure
 
 __all__ = ["plot_replanned_flight"]
 

@@ -23,7 +23,7 @@ def save_figure(fig: "plt.Figure", path: str | Path, dpi: int = 130) -> Path:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=path.parent, suffix=path.suffix)
     os.close(fd)
-    from ..io import default_file_mode
+    from flatmpc.formats.results import default_file_mode
 
     os.chmod(tmp, default_file_mode())
     try:

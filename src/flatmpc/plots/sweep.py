@@ -1,4 +1,4 @@
-"""Figures of a sweep (:mod:`flatmpc.report` computes the statistics, these draw them).
+"""Figures of a sweep (:mod:`flatmpc.sweep.report` computes the statistics, these draw them).
 
 Every function takes plain per-mode statistics and writes one PNG. Horizontal flight
 plots follow :mod:`flatmpc.plots.trajectory`: east ``y`` to the right, north ``x`` up.
@@ -14,9 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from ..sim import SimResult
-from ..trajectory import Trajectory
-from .style import plt, save_figure
+from flatmpc.sim.loop import SimResult
+from flatmpc.planning.trajectory import Trajectory
+from flatmpc.plots.style import plt, save_figure
 
 __all__ = ["mode_colours", "plot_error_vs_wind", "plot_error_vs_direction", "plot_completion",
            "plot_solve_times", "plot_worst_flights"]
@@ -222,7 +222,7 @@ def plot_worst_flights(cases: Sequence[tuple[str, str, SimResult]], trajectory: 
     trajectory : Trajectory
         The reference the runs followed.
     """
-    from ..metrics import path_distance
+    from flatmpc.sim.metrics import path_distance
 
     n = max(1, len(cases))
     ncol = min(n, 3)

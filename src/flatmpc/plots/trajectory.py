@@ -6,9 +6,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..limits import Limits
-from ..trajectory import Trajectory
-from .style import LIMIT_STYLE, plt, save_figure
+from flatmpc.settings.limits import Limits
+from flatmpc.planning.trajectory import Trajectory
+from flatmpc.plots.style import LIMIT_STYLE, plt, save_figure
 
 __all__ = ["plot_reference_path", "plot_reference_inputs", "plot_reference_altitude"]
 

@@ -5,7 +5,7 @@ A :class:`SweepSpec` names the scenario and the values of every swept parameter;
 :attr:`Run.run_id`; :func:`run_sweep` flies them in parallel (a local process pool, or
 a Dask distributed cluster) and appends one row per finished run to ``DIR/runs.csv``.
 The numerical core: no printing, no plotting (see :mod:`flatmpc.commands.sweep` and
-:mod:`flatmpc.report`).
+:mod:`flatmpc.sweep.report`).
 
 One concept per module, each documenting its part:
 
@@ -34,12 +34,12 @@ maps the field to its own name for it (the CLI: to its option).
 
 from __future__ import annotations
 
-from .flight import execute, fly, replan_columns
-from .grid import GUST_PRESETS, parse_directions, parse_grid, parse_names
-from .orchestrate import SweepOutcome, SweepProgress, default_workers, run_sweep
-from .spec import Run, SweepSpec, expand_runs, plan_reference, scenario_digest, truncate_reference
-from .starts import GRID_OFFSETS, Start, grid_starts, load_starts, parse_starts
-from .table import (
+from flatmpc.sweep.flight import execute, fly, replan_columns
+from flatmpc.sweep.grid import GUST_PRESETS, parse_directions, parse_grid, parse_names
+from flatmpc.sweep.orchestrate import SweepOutcome, SweepProgress, default_workers, run_sweep
+from flatmpc.sweep.spec import Run, SweepSpec, expand_runs, plan_reference, scenario_digest, truncate_reference
+from flatmpc.sweep.starts import GRID_OFFSETS, Start, grid_starts, load_starts, parse_starts
+from flatmpc.sweep.table import (
     COLUMNS,
     METRIC_COLUMNS,
     PARAM_COLUMNS,

@@ -25,11 +25,11 @@ import socket
 from collections.abc import Iterator, Sequence
 from typing import Any
 
-from ..errors import SimulationError, SweepError
-from ..scenario import Scenario
-from ..trajectory import Trajectory
-from .flight import execute
-from .spec import Run
+from flatmpc.errors import SimulationError, SweepError
+from flatmpc.settings.scenario import Scenario
+from flatmpc.planning.trajectory import Trajectory
+from flatmpc.sweep.flight import execute
+from flatmpc.sweep.spec import Run
 
 __all__: list[str] = []
 
@@ -84,8 +84,8 @@ def _local_pool(runs: Sequence[Run], payload: Payload,
     # forkserver: workers fork from a clean server process that imported flatmpc once
     # (fork from a threaded parent, e.g. one holding a Dask client, can deadlock)
     ctx = mp.get_context("forkserver")
-    ctx.set_forkserver_preload([__name__, execute.__module__, "flatmpc.runner", "flatmpc.mpc",
-                                "flatmpc.metrics"])
+    ctx.set_forkserver_preload([__name__, execute.__module__, "flatmpc.sim.runner", "flatmpc.control.mpc",
+                                "flatmpc.sim.metrics"])
     ex = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker,
                              initargs=(payload,))
     try:

@@ -13,13 +13,13 @@ from typing import Any
 
 import numpy as np
 
-from ..metrics import Metrics
-from ..runner import replan_attempts
-from ..runner import run_case as _run_case  # the one place a case is flown
-from ..scenario import Scenario
-from ..trajectory import Trajectory
-from .spec import Run, _digest
-from .table import COLUMNS
+from flatmpc.sim.metrics import Metrics
+from flatmpc.sim.runner import replan_attempts
+from flatmpc.sim.runner import run_case as _run_case  # the one place a case is flown
+from flatmpc.settings.scenario import Scenario
+from flatmpc.planning.trajectory import Trajectory
+from flatmpc.sweep.spec import Run, _digest
+from flatmpc.sweep.table import COLUMNS
 
 __all__ = ["fly", "execute", "replan_columns"]
 
@@ -80,7 +80,7 @@ def _one_line(e: BaseException) -> str:
 
 def replan_columns(attempts: list[dict[str, Any]] | None) -> dict[str, Any]:
     """The replanning columns (:data:`~flatmpc.sweep.REPLAN_COLUMNS`) of a run's attempts
-    (:func:`~flatmpc.runner.replan_attempts`); all ``None`` for a run without replanning."""
+    (:func:`~flatmpc.sim.runner.replan_attempts`); all ``None`` for a run without replanning."""
     if attempts is None:
         return {"replans_ok": None, "replans_rejected": None, "replan_rejection": None}
     rejected = [a for a in attempts if not a["ok"]]
@@ -96,7 +96,7 @@ def execute(run: Run, scenario: Scenario, trajectory: dict[str, Any] | Trajector
     run : Run
     scenario : Scenario
     trajectory : Trajectory or dict
-        The reference, or its :meth:`~flatmpc.trajectory.Trajectory.to_dict` (as shipped
+        The reference, or its :meth:`~flatmpc.planning.trajectory.Trajectory.to_dict` (as shipped
         to workers; rebuilt once per process).
 
     Returns

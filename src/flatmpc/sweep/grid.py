@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-from ..errors import SweepError
+from flatmpc.errors import SweepError
 
 __all__ = ["GUST_PRESETS", "parse_grid", "parse_directions", "parse_names"]
 

@@ -10,12 +10,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ..errors import SweepError
-from ..trajectory import Trajectory
-from .backends import _dask, _local_pool, _serial, check_scheduler
-from .flight import _one_line
-from .spec import SweepSpec, expand_runs, plan_reference
-from .table import RunTable
+from flatmpc.errors import SweepError
+from flatmpc.planning.trajectory import Trajectory
+from flatmpc.sweep.backends import _dask, _local_pool, _serial, check_scheduler
+from flatmpc.sweep.flight import _one_line
+from flatmpc.sweep.spec import SweepSpec, expand_runs, plan_reference
+from flatmpc.sweep.table import RunTable
 
 __all__ = ["SweepProgress", "SweepOutcome", "default_workers", "run_sweep"]
 
@@ -114,7 +114,7 @@ def run_sweep(spec: SweepSpec, out_dir: str | os.PathLike[str], *,
     trajectory : Trajectory, optional
         The reference (already cut to ``spec.duration_s``); default
         :func:`~flatmpc.sweep.plan_reference`. Planned once, shipped to the workers as
-        :meth:`~flatmpc.trajectory.Trajectory.to_dict`.
+        :meth:`~flatmpc.planning.trajectory.Trajectory.to_dict`.
     workers : int, optional
         Local worker processes (default all cores); 0 flies the runs in this process.
     scheduler : str or distributed.Client, optional

@@ -36,12 +36,12 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import SweepError
-from ..scenario import Scenario
-from ..trajectory import Trajectory
-from ..wind import Wind
-from .grid import GUST_PRESETS
-from .starts import Start
+from flatmpc.errors import SweepError
+from flatmpc.settings.scenario import Scenario
+from flatmpc.planning.trajectory import Trajectory
+from flatmpc.settings.wind import Wind
+from flatmpc.sweep.grid import GUST_PRESETS
+from flatmpc.sweep.starts import Start
 
 __all__ = ["Run", "SweepSpec", "scenario_digest", "truncate_reference", "plan_reference",
            "expand_runs"]
@@ -139,7 +139,7 @@ class Run:
 
     @property
     def start_position(self) -> np.ndarray | None:
-        """Start ``(x, y, h)`` [m], shape ``(3,)``, for :func:`~flatmpc.runner.run_case`.
+        """Start ``(x, y, h)`` [m], shape ``(3,)``, for :func:`~flatmpc.sim.runner.run_case`.
 
         ``None`` for the ``ref`` start.
         """
@@ -162,7 +162,7 @@ class SweepSpec:
     scenario : Scenario
         The base scenario (mission, limits, controller and planner settings).
     modes : tuple of str
-        Control modes, each a name of :data:`flatmpc.modes.MODE_NAMES` (a name not yet
+        Control modes, each a name of :data:`flatmpc.control.modes.MODE_NAMES` (a name not yet
         implemented gives failed rows, not an error).
     plant : str
         ``"3dof"`` or ``"6dof"``.
@@ -198,7 +198,7 @@ class SweepSpec:
     duration_s: float | None = None
 
     def __post_init__(self) -> None:
-        from ..modes import MODE_NAMES
+        from flatmpc.control.modes import MODE_NAMES
 
         if not isinstance(self.scenario, Scenario):
             raise SweepError("scenario", f"expected a Scenario, got {type(self.scenario).__name__}")
@@ -330,7 +330,7 @@ def plan_reference(spec: SweepSpec) -> Trajectory:
     -------
     Trajectory
     """
-    from ..planner import plan
+    from flatmpc.planning.planner import plan
 
     sc = spec.scenario
     traj = plan(sc.mission, sc.limits, sc.planner).trajectory

@@ -27,8 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import SweepError
-from ..trajectory import Trajectory
+from flatmpc.errors import SweepError
+from flatmpc.planning.trajectory import Trajectory
 
 __all__ = ["GRID_OFFSETS", "Start", "grid_starts", "load_starts", "parse_starts"]
 

@@ -3,7 +3,7 @@
 Runs table
     One row per run, the columns :data:`COLUMNS`: the run's parameters
     (:data:`PARAM_COLUMNS`), ``status`` (``"ok"`` or ``"failed"``), ``error`` (the
-    exception of a failed run, one line), the metrics of :mod:`flatmpc.metrics`
+    exception of a failed run, one line), the metrics of :mod:`flatmpc.sim.metrics`
     (``waypoint_miss_m`` as a JSON list), the replanning columns (:data:`REPLAN_COLUMNS`),
     ``run_wall_s`` and ``run_cpu_s`` (wall and CPU time of building the controller and
     flying; CPU below wall means the core was shared). Floats are written exactly
@@ -27,11 +27,11 @@ from dataclasses import fields
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
-from ..errors import SweepError
-from ..metrics import Metrics
+from flatmpc.errors import SweepError
+from flatmpc.sim.metrics import Metrics
 
 if TYPE_CHECKING:
-    from .spec import Run
+    from flatmpc.sweep.spec import Run
 
 __all__ = ["PARAM_COLUMNS", "METRIC_COLUMNS", "REPLAN_COLUMNS", "COLUMNS", "TIMING_COLUMNS",
            "RunTable", "read_runs", "select_rows"]
@@ -42,12 +42,12 @@ PARAM_COLUMNS = ("run_id", "scenario", "scenario_digest", "mode", "plant", "wind
                  "wind_from_deg", "gusts", "seed", "start", "start_x_m", "start_y_m",
                  "start_z_m", "start_heading_deg", "duration_s")
 
-#: Metric columns, the fields of :class:`flatmpc.metrics.Metrics`.
+#: Metric columns, the fields of :class:`flatmpc.sim.metrics.Metrics`.
 METRIC_COLUMNS = tuple(f.name for f in fields(Metrics))
 
 #: Replanning columns, empty unless the scenario replans (``[[events]]`` or a
 #: ``[moving_target]``): ``replans_ok`` and ``replans_rejected`` count the attempts
-#: (:func:`flatmpc.runner.replan_attempts`) that found a verified trajectory and that
+#: (:func:`flatmpc.sim.runner.replan_attempts`) that found a verified trajectory and that
 #: the planner rejected, ``replan_rejection`` is the reason of the first rejected one
 #: (one line; empty if none was rejected).
 REPLAN_COLUMNS = ("replans_ok", "replans_rejected", "replan_rejection")
@@ -203,7 +203,7 @@ class RunTable:
         return rows
 
     def _rewrite(self, lines: list[str]) -> None:
-        from ..io import atomic_write
+        from flatmpc.formats.results import atomic_write
 
         with atomic_write(self.path, "w") as f:
             f.write("".join(line + "\n" for line in lines))

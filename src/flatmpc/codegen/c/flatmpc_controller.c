@@ -1,23 +1,23 @@
 /*
- * flatmpc exported controller (C99): one step of flatmpc.mpc.MPCController in the
+ * flatmpc exported controller (C99): one step of flatmpc.control.mpc.MPCController in the
  * `tracking`, `path` or `speed-linear` mode, with OSQP's generated solver for the QP
- * (speed-linear: alpha as the QP's third input, flatmpc.mpc.plans.SpeedInput).
+ * (speed-linear: alpha as the QP's third input, flatmpc.control.mpc.plans.SpeedInput).
  *
  * The numbers of the scenario (spline, limits, weights, the QP's structure) are in the
  * generated flatmpc_data.c; this file is the same for every scenario. Every buffer is
  * static and sized at generation time: nothing is allocated, at init or after.
  *
  * The parts, each the C form of the Python module named:
- *   spline          flatmpc.trajectory      B-spline z(t) and its derivatives (de Boor)
- *   sampler         flatmpc.mpc.reference   flags on a uniform grid, the wind-aware flat
+ *   spline          flatmpc.planning.trajectory      B-spline z(t) and its derivatives (de Boor)
+ *   sampler         flatmpc.control.mpc.reference   flags on a uniform grid, the wind-aware flat
  *                                           maps (8.36)-(8.37) with z' - w
- *   timing          flatmpc.mpc.reference   the wind-feasible timing sigma(tau)
- *   tables          flatmpc.linearize       linearization points (8.7)-(8.14), RK4
+ *   timing          flatmpc.control.mpc.reference   the wind-feasible timing sigma(tau)
+ *   tables          flatmpc.control.mpc.linearize       linearization points (8.7)-(8.14), RK4
  *                                           Jacobians, Voronoi features (8.15)-(8.16),
  *                                           Riccati terminal cost
- *   estimator       flatmpc.wind_estimator  mean wind and current wind (alpha-beta)
- *   clock           flatmpc.pathfollow      closest-point re-timing (8.20) and capture
- *   qp              flatmpc.mpc.qp          the vectors, the model and terminal blocks of
+ *   estimator       flatmpc.control.wind_estimator  mean wind and current wind (alpha-beta)
+ *   clock           flatmpc.control.closest_point      closest-point re-timing (8.20) and capture
+ *   qp              flatmpc.control.mpc.qp          the vectors, the model and terminal blocks of
  *                                           the QP, OSQP, the fallback
  */
 #include "flatmpc_controller.h"
@@ -300,7 +300,7 @@ static void chain(double fx[3][3], double fu[3][2], double a, double Jx[3][3], d
     }
 }
 
-/* the RK4 Jacobians of f^d (flatmpc.linearize.discrete_jacobians) */
+/* the RK4 Jacobians of f^d (flatmpc.control.mpc.linearize.discrete_jacobians) */
 static void rk4_jacobians(const double x[3], const double u[2], const double d[2], double h,
                           double A[3][3], double B[3][2]) {
     double k1[3], k2[3], k3[3], x2[3], x3[3], x4[3];
@@ -376,7 +376,7 @@ static void mm3(double A[3][3], double B[3][3], double C[3][3]) {
         }
 }
 
-/* the stabilising DARE solution by the doubling algorithm (flatmpc.linearize.dare_batch);
+/* the stabilising DARE solution by the doubling algorithm (flatmpc.control.mpc.linearize.dare_batch);
  * returns 0, or -1 without convergence */
 static int dare(double A[3][3], double B[3][2], double Q[3][3], double X[3][3]) {
     double Ak[3][3], Gk[3][3], Hk[3][3], W[3][3], WA[3][3], WG[3][3], At[3][3], T[3][3], T2[3][3];
@@ -590,7 +590,7 @@ static double cp_finish(double t, double px, double py) {
     return t;
 }
 
-/* safeguarded Newton on g = (z - p).z' in [a, b] (flatmpc.pathfollow.ClosestPoint._refine) */
+/* safeguarded Newton on g = (z - p).z' in [a, b] (flatmpc.control.closest_point.ClosestPoint._refine) */
 static double cp_refine(double t, double a, double b, double px, double py) {
     int it, a_tried = 0, b_tried = 0;
     for (it = 0; it < fmpc_cp_max_iter; ++it) {
@@ -741,7 +741,7 @@ static void qp_reset(void) {
     if (fmpc_solver.settings->rho != rho0) osqp_update_rho(&fmpc_solver, rho0);
 }
 
-/* the stage weight of cell j (flatmpc.mpc.Models.stage_weights): diag(Q), or with
+/* the stage weight of cell j (flatmpc.control.mpc.Models.stage_weights): diag(Q), or with
  * Q_frame = "path" the position block R' diag(Q[0], Q[1]) R in the frame of the cell's
  * reference ground track, v_a (cos psi, sin psi) + w at the tables' wind */
 static void stage_weight(int j, double Qs[3][3]) {
@@ -775,7 +775,7 @@ static int select_models(const double x[3], const double up[2], int *P_changed) 
         memcpy(m_B[k], T->B[j], sizeof m_B[k]);
     }
     if (FMPC_ALPHA) {   /* B2 = dt f(x^j, u^j, w) at the cell's point and the tables' wind
-                           (the Taylor form of (8.29), flatmpc.varsampling.alpha_linearization) */
+                           (the Taylor form of (8.29), flatmpc.control.mpc.varsampling.alpha_linearization) */
         double f[3];
         dyn(tabs[0].x[j], tabs[0].u[j], tab_wind, f);
         for (k = 0; k < N; ++k)

@@ -1,0 +1,1 @@
+"""Controllers: the interface, the mode registry, L1, the MPC and its helpers."""

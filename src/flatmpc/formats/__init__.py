@@ -1,0 +1,1 @@
+"""Files: scenario files, mission files, geodata and result files."""

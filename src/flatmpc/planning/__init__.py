@@ -1,0 +1,1 @@
+"""Flat trajectory generation: B-spline flat outputs through waypoints, verified."""

@@ -1,0 +1,1 @@
+"""What a scenario says: limits, wind, controller, planner and simulation settings."""

@@ -1,0 +1,147 @@
+"""Simulation plants behind one interface, and the 3-DOF plant (8.35).
+
+A plant takes the MPC's pseudo-controls ``u_cmd = (v_a, Φ)`` (airspeed [m/s] and
+bank [rad] commands), holds them over one control period (zero-order hold) and
+integrates its own dynamics at a finer step. :meth:`Plant.output` returns the
+measurement the controller sees::
+
+    (x [m north], y [m east], Ψ [rad, unwrapped], h [m altitude], v_a [m/s], Φ [rad])
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+
+import numpy as np
+
+from flatmpc.errors import ScenarioError
+from flatmpc.models.uav3dof import UAV3DOF
+from flatmpc.settings.wind import Wind
+
+__all__ = ["Plant", "UAV3DOFPlant", "OUTPUT_NAMES", "ALTITUDE_TIME_CONSTANT"]
+
+#: Time constant of the 3-DOF plant's altitude following [s].
+ALTITUDE_TIME_CONSTANT = 1.0
+
+#: Names of the entries of :meth:`Plant.output`.
+OUTPUT_NAMES = ("x", "y", "psi", "h", "v_a", "phi")
+
+
+class Plant(ABC):
+    """A simulated vehicle driven by ``(v_a, Φ)`` commands.
+
+    Attributes
+    ----------
+    t : float
+        Simulated time [s] since :meth:`reset`.
+    status : str
+        ``"ok"`` while the vehicle is inside its envelope, otherwise a short reason
+        (e.g. ``"stall: airspeed 9.1 m/s"``); a simulator stops the run then.
+    """
+
+    name: str = "plant"
+    t: float = 0.0
+    status: str = "ok"
+
+    @abstractmethod
+    def reset(self, position: np.ndarray, heading: float, airspeed: float) -> None:
+        """Place the vehicle at ``position (x, y, h)`` with a heading and airspeed, wings level."""
+
+    @abstractmethod
+    def step(self, u_cmd: np.ndarray, dt: float) -> None:
+        """Advance by ``dt`` seconds holding the command ``(v_a, Φ)``."""
+
+    @abstractmethod
+    def output(self) -> np.ndarray:
+        """Measurement ``(x, y, Ψ, h, v_a, Φ)`` of shape (6,)."""
+
+    @abstractmethod
+    def set_wind(self, wind: Wind) -> None:
+        """Change the steady wind from the next step on (and for later resets): the vehicle
+        keeps its state, so it meets the change as a step gust."""
+
+    def command_altitude(self, altitude: float, climb_rate: float = 0.0) -> None:
+        """Set the vertical reference: altitude ``h_ref`` [m] and its rate [m/s], held
+        until the next call. A plant starts holding its reset altitude; a simulator calls
+        this every step for a reference that changes altitude (``h_ref(τ)``, ``ḣ_ref(τ)``
+        at the controller's virtual time)."""
+        self.altitude_ref = (float(altitude), float(climb_rate))
+
+
+class UAV3DOFPlant(Plant):
+    """The coordinated-turn model (8.35) with steady wind, RK4 at ``substeps`` per period.
+
+    Inputs are saturated at the plant to ``airspeed`` and ``±bank``. The altitude is
+    carried kinematically: it holds the reset altitude until :meth:`command_altitude`
+    gives a reference, then ``ḣ = ḣ_ref + (h_ref − h) / T_h`` with ``T_h`` =
+    :data:`ALTITUDE_TIME_CONSTANT` (1 s; integrated exactly over each period).
+
+    Parameters
+    ----------
+    wind : Wind
+        Steady wind.
+    airspeed : (float, float)
+        Saturation of the airspeed input [m/s].
+    bank : float
+        Saturation of the bank input [rad].
+    substeps : int
+        RK4 steps per call to :meth:`step`.
+    """
+
+    name = "3dof"
+
+    def __init__(self, wind: Wind = Wind(), airspeed: tuple[float, float] = (1.0, 1e3),
+                 bank: float = 1.5, substeps: int = 4) -> None:
+        if substeps < 1:
+            raise ScenarioError(f"substeps: expected an integer >= 1, got {substeps!r}")
+        self.model = UAV3DOF()
+        self.wind = wind
+        self._d = wind.vector
+        self.va_lim = (float(airspeed[0]), float(airspeed[1]))
+        self.bank_lim = float(bank)
+        self.substeps = int(substeps)
+        self.x = np.zeros(3)
+        self.h = 0.0
+        self.altitude_ref = (0.0, 0.0)
+        self.u = np.zeros(2)
+
+    def reset(self, position: np.ndarray, heading: float, airspeed: float) -> None:
+        self.x = np.array([position[0], position[1], heading], float)
+        self.h = float(position[2]) if len(position) > 2 else 0.0
+        self.altitude_ref = (self.h, 0.0)
+        self.u = np.array([airspeed, 0.0])
+        self.t = 0.0
+        self.status = "ok"
+
+    def step(self, u_cmd: np.ndarray, dt: float) -> None:
+        u = np.array([np.clip(u_cmd[0], *self.va_lim),
+                      np.clip(u_cmd[1], -self.bank_lim, self.bank_lim)])
+        self.u = u
+        h = dt / self.substeps
+        f = self.model.dynamics
+        x = self.x
+        d = self._d
+        for _ in range(self.substeps):
+            k1 = f(x, u, d)
+            k2 = f(x + 0.5 * h * k1, u, d)
+            k3 = f(x + 0.5 * h * k2, u, d)
+            k4 = f(x + h * k3, u, d)
+            x = x + (h / 6.0) * (k1 + 2 * k2 + 2 * k3 + k4)
+        self.x = x
+        h_ref, hd_ref = self.altitude_ref
+        if hd_ref != 0.0 or h_ref != self.h:
+            # dh/dt = hd + (h_ref + hd s - h) / T over the period (h_ref at its start), exact
+            a = np.exp(-dt / ALTITUDE_TIME_CONSTANT)
+            self.h = h_ref + hd_ref * dt + (self.h - h_ref) * a
+        self.t += dt
+        if not np.all(np.isfinite(x)):
+            self.status = "diverged: non-finite state"
+
+    def output(self) -> np.ndarray:
+        return np.array([self.x[0], self.x[1], self.x[2], self.h, self.u[0], self.u[1]])
+
+    def set_wind(self, wind: Wind) -> None:
+        if not isinstance(wind, Wind):
+            raise ScenarioError(f"wind: expected a Wind, got {type(wind).__name__}")
+        self.wind = wind
+        self._d = wind.vector

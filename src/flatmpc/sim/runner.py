@@ -1,0 +1,292 @@
+"""One closed-loop case, end to end: controller of a mode, plant, start, simulation, metrics.
+
+:func:`run_case` is what ``flatmpc simulate``, ``flatmpc paper`` and ``flatmpc sweep``
+fly. A scenario with ``[[events]]`` or a ``[moving_target]`` is flown with the mode's
+controller wrapped in a :class:`~flatmpc.control.replan.ReplanningController`.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+
+from flatmpc.errors import ScenarioError
+from flatmpc.sim.metrics import Metrics, compute_metrics
+from flatmpc.sim.plant import Plant
+from flatmpc.settings.scenario import Scenario
+from flatmpc.sim.loop import SimResult, simulate
+from flatmpc.planning.trajectory import Trajectory
+
+__all__ = ["identified", "join_state", "make_plant", "run_case", "references_from_meta", "replan_attempts",
+           "MAX_START_DISTANCE_M"]
+
+#: A start farther than this from every point of the reference is refused [m].
+MAX_START_DISTANCE_M = 5000.0
+
+
+def make_plant(scenario: Scenario) -> Plant:
+    """The plant of ``scenario.simulation`` (the 6-DOF plant is imported only when asked for),
+    wrapped in :class:`~flatmpc.sim.sensors.SensorFaults` when sensor faults are configured."""
+    sim, lim = scenario.simulation, scenario.limits
+    plant: Plant
+    if sim.plant == "6dof":
+        from flatmpc.sim.fixedwing import FixedWingPlant
+
+        plant = FixedWingPlant(wind=sim.wind, gusts=sim.gusts, seed=sim.seed,
+                               airspeed=(lim.airspeed_min, lim.airspeed_max), bank=lim.bank)
+    else:
+        from flatmpc.sim.plant import UAV3DOFPlant
+
+        plant = UAV3DOFPlant(wind=sim.wind, airspeed=(lim.airspeed_min, lim.airspeed_max),
+                             bank=lim.bank)
+    if sim.noise_std is not None or sim.delay_steps or sim.nan_rate or sim.outlier_rate:
+        from flatmpc.sim.sensors import SensorFaults
+
+        plant = SensorFaults(plant, noise_std=sim.noise_std, delay_steps=sim.delay_steps,
+                             nan_rate=sim.nan_rate, outlier_rate=sim.outlier_rate, seed=sim.seed)
+    return plant
+
+
+#: Identified turn gains, response delays and gust lags of the plants flown in this
+#: process, by plant and conditions.
+_TURN_GAINS: dict[tuple[Any, ...], float] = {}
+_DELAYS: dict[tuple[Any, ...], float] = {}
+_GUST_LAGS: dict[tuple[Any, ...], float] = {}
+
+
+def design_gust_time_constant(scenario: Scenario, trajectory: Trajectory, airspeed: float) -> float:
+    """``controller.gust_filter_s = "auto"`` of a scenario: the Kalman time constant
+    (:func:`~flatmpc.control.wind_estimator.kalman_gust_time_constant`) for its horizontal
+    position noise (``simulation.noise_std``, the larger of north and east; 0 without)
+    and Dryden *light* turbulence in the reference's altitude band, flown at
+    ``airspeed``: 0.05 s without noise, 0.098 s with 5 cm. Light, not the envelope's
+    moderate, because the controller holds the gust over its horizon and so wants a
+    smoother estimate than the best one: in moderate turbulence with 5 cm of position
+    noise (6-DOF, calm air, 10 seeds) the light value flew 3.51 m median where the
+    moderate one (0.069 s) flew 4.60 m and 0.15 s flew 3.90 m (README, "Robust
+    flight")."""
+    from flatmpc.sim.turbulence import DRYDEN_TABLE, altitude_band_for
+    from flatmpc.control.wind_estimator import kalman_gust_time_constant
+
+    noise = scenario.simulation.noise_std
+    sp = 0.0 if noise is None else float(max(noise[0], noise[1]))
+    cond = DRYDEN_TABLE[(altitude_band_for(trajectory.altitude), "light")]
+    return kalman_gust_time_constant(sp, scenario.controller.Te, cond.sigma_v, cond.L_v, airspeed)
+
+
+def identified(scenario: Scenario, trajectory: Trajectory) -> Scenario:
+    """``scenario`` with ``controller.gust_filter_s = "auto"`` resolved
+    (:func:`design_gust_time_constant`), and ``controller.turn_gain = "identify"`` and
+    ``controller.response_delay_s = "identify"`` resolved on its plant under the inner
+    loops, in calm air at the reference's initial airspeed: the turn-rate gain
+    (:func:`~flatmpc.control.mpc.turn_gain.identify_turn_gain`, to three decimals; 1 for the 3-DOF
+    plant), then the delay of the turn behind the bank command
+    (:func:`~flatmpc.control.mpc.turn_gain.identify_response_delay`, with that gain; 0 for the
+    3-DOF plant) plus the simulated measurement delay (``simulation.delay_steps`` control
+    periods): the lead then predicts the state from the old measurement to the time the
+    vehicle answers the command. ``controller.gust_lag_s = "identify"`` is resolved the
+    same way (:func:`~flatmpc.control.mpc.turn_gain.identify_gust_lag`: the lag of the vehicle's
+    drift behind a side-wind step; 0 for the 3-DOF plant). Other scenarios are returned as
+    they are."""
+    import dataclasses
+
+    cs = scenario.controller
+    if (cs.turn_gain != "identify" and cs.response_delay_s != "identify"
+            and cs.gust_lag_s != "identify" and cs.gust_filter_s != "auto"):
+        return scenario
+    from flatmpc.control.mpc.turn_gain import identify_gust_lag, identify_response_delay, identify_turn_gain
+    from flatmpc.settings.wind import Wind
+
+    sim, lim = scenario.simulation, scenario.limits
+    va = float(np.clip(trajectory.input(np.array([trajectory.t0]))[0, 0],
+                       lim.airspeed_min, lim.airspeed_max))
+    calm = dataclasses.replace(sim, wind=Wind(), gusts="none", noise_std=None, delay_steps=0,
+                               nan_rate=0.0, outlier_rate=0.0)
+    key = (sim.plant, lim, cs.Te, round(va, 3))
+    changes: dict[str, float] = {}
+    plants: list[Plant] = []           # one calm plant for every flight (each resets it)
+
+    def cached(table: dict[tuple[Any, ...], float], tkey: tuple[Any, ...],
+               identify: Callable[[Plant], float]) -> float:
+        """``table[tkey]``, identified on the calm plant (made on first use) if absent."""
+        v = table.get(tkey)
+        if v is None:
+            if not plants:
+                plants.append(make_plant(scenario.with_(simulation=calm)))
+            v = table[tkey] = identify(plants[0])
+        return v
+
+    k = cs.turn_gain
+    if k == "identify":
+        k = changes["turn_gain"] = cached(
+            _TURN_GAINS, key, lambda p: round(identify_turn_gain(p, va, Te=cs.Te), 3))
+    if cs.response_delay_s == "identify":
+        gain = float(k) if not isinstance(k, str) else 1.0
+        d = cached(_DELAYS, (*key, gain),
+                   lambda p: identify_response_delay(p, va, gain, Te=cs.Te,
+                                                     bank=min(0.3, lim.bank),
+                                                     bank_rate=lim.bank_rate))
+        changes["response_delay_s"] = d + sim.delay_steps * cs.Te
+    if cs.gust_lag_s == "identify":
+        changes["gust_lag_s"] = cached(_GUST_LAGS, key,
+                                       lambda p: identify_gust_lag(p, va, Te=cs.Te))
+    if cs.gust_filter_s == "auto":
+        changes["gust_filter_s"] = design_gust_time_constant(scenario, trajectory, va)
+    return scenario.with_(controller=dataclasses.replace(cs, **changes))
+
+
+def references_from_meta(meta: dict[str, Any]) -> list[tuple[float, Trajectory, float]]:
+    """Rebuild the references of a replanned run from ``SimResult.meta["replan"]``."""
+    out = []
+    for r in meta.get("replan", {}).get("references", []):
+        d = {k: np.asarray(v) for k, v in r["trajectory"].items()}
+        out.append((float(r["t_switch"]), Trajectory.from_dict(d), float(r["tau_switch"])))
+    return out
+
+
+def replan_attempts(meta: Mapping[str, Any]) -> list[dict[str, Any]] | None:
+    """The replanning attempts of a run, from ``SimResult.meta["replan"]``, in time order.
+
+    Returns
+    -------
+    list of dict or None
+        One ``{"t", "ok", "reason", "plan_s"}`` per attempt (event time [s], whether a
+        verified trajectory was found, why not (``""`` if ok), planning wall time [s];
+        the fields of :class:`~flatmpc.control.replan.ReplanRecord`); an empty list for a run
+        that replans but had no attempt; ``None`` for a run without replanning (its
+        scenario has neither ``events`` nor a ``moving_target``).
+    """
+    if "replan" not in meta:
+        return None
+    recs = sorted(meta["replan"]["records"], key=lambda r: float(r["t"]))
+    return [{"t": float(r["t"]), "ok": bool(r["ok"]), "reason": str(r["reason"]),
+             "plan_s": float(r["plan_s"])} for r in recs]
+
+
+def _jsonable(d: dict[str, Any]) -> dict[str, Any]:
+    return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in d.items()}
+
+
+def join_state(scenario: Scenario, trajectory: Trajectory, t_join: float) -> tuple[float, float]:
+    """``(heading, airspeed)`` of a vehicle joining the reference at ``t_join``: those of the
+    wind-aware flat maps under the scenario's wind (at the wind-feasible rate σ of the
+    reference when the controllers re-time it), the airspeed within its limits."""
+    from flatmpc.control.mpc.linearize import air_relative_reference
+
+    tj = np.array([t_join])
+    flags = trajectory.flags(tj, trajectory.system.q)
+    cs = scenario.controller
+    if cs.timing == "wind-feasible" and cs.wind_reference and trajectory.system.q <= 2:
+        # the controllers fly the path at the wind-feasible rate σ: start at its
+        # airspeed and crab angle, not at the (possibly infeasible) nominal ones
+        from flatmpc.control.mpc import WindTiming, controller_sampler, retime_flags
+
+        timing = WindTiming(controller_sampler(trajectory, cs), scenario.limits)
+        timing.update(scenario.simulation.wind.vector)
+        flags = retime_flags(flags, *timing.rate(tj))
+    xw, uw = air_relative_reference(trajectory.system, flags,
+                                    scenario.simulation.wind.vector, trajectory.state(tj))
+    lim = scenario.limits
+    return float(xw[0, 2]), float(np.clip(uw[0, 0], lim.airspeed_min, lim.airspeed_max))
+
+
+def run_case(scenario: Scenario, trajectory: Trajectory, mode: str = "tracking",
+             start: np.ndarray | None = None,
+             heading: float | None = None, *,
+             controller_factory: Any = None) -> tuple[SimResult, Metrics]:
+    """Fly one case; returns ``(SimResult, Metrics)``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Limits, controller settings, and ``simulation`` (plant, wind, gusts, seed, margin);
+        its ``events`` / ``moving_target`` turn on replanning.
+    trajectory : Trajectory
+        The planned reference.
+    mode : str
+        A name in :data:`flatmpc.control.modes.MODES`.
+    start : array_like (3,), optional
+        Start ``(x, y, h)``; default on the reference, crabbed into the wind (heading and
+        airspeed of the wind-aware flat maps, at the wind-feasible rate of the reference
+        when the controller re-times it). An off-reference start (more than 1 m from the
+        reference's start) takes the heading and airspeed of the same maps at the
+        *closest point* of the path (the vehicle starts parallel to the path, in its
+        direction of travel), unless a heading is given.
+    heading : float, optional
+        Initial heading [rad] (from north toward east); default
+        ``simulation.path_start_heading`` for a given ``start``, else as described there.
+    controller_factory : callable, optional
+        ``controller_factory(scenario, trajectory) -> Controller`` to fly instead of the
+        mode's Python controller (e.g. a compiled one,
+        :class:`~flatmpc.codegen.CompiledController`); not with replanning.
+
+    Raises
+    ------
+    ScenarioError
+        Unknown mode, or a start farther than :data:`MAX_START_DISTANCE_M` from the reference.
+    """
+    from flatmpc.control.modes import make_controller
+
+    scenario = identified(scenario, trajectory)
+    replanning = bool(scenario.events) or scenario.moving_target is not None
+    if controller_factory is not None:
+        if replanning:
+            raise ScenarioError("--controller: a compiled controller flies one reference; "
+                                "this scenario replans (events or a moving target)")
+        controller: Any = controller_factory(scenario, trajectory)
+    elif replanning:
+        from flatmpc.control.replan import ReplanningController
+
+        make_controller(mode, scenario, trajectory)   # unknown modes fail here, typed
+        controller = ReplanningController(
+            scenario, trajectory, lambda sc, tr: make_controller(mode, sc, tr),
+            moving_target=scenario.moving_target)
+    else:
+        controller = make_controller(mode, scenario, trajectory)
+    # every measurement passes the guard: a NaN or out-of-range one never reaches a QP
+    from flatmpc.sim.sensors import MeasurementGuard
+
+    inner = controller
+    controller = MeasurementGuard(controller, scenario.limits)
+    plant = make_plant(scenario)
+    if heading is None and start is not None:
+        heading = scenario.simulation.path_start_heading
+    if heading is not None and not math.isfinite(heading):
+        raise ScenarioError(f"start heading: expected a finite angle, got {heading!r}")
+    t_join = trajectory.t0
+    if start is not None:
+        from flatmpc.control.closest_point import ClosestPoint
+
+        start = np.asarray(start, float)
+        closest = ClosestPoint(trajectory)      # one global search (8.20): distance and time
+        t_closest = closest.reset(start[:2])
+        d = closest.distance if np.all(np.isfinite(start)) else math.inf
+        if not d <= MAX_START_DISTANCE_M:
+            raise ScenarioError(f"--start: {start.tolist()} is {d:.0f} m from the reference path; "
+                                f"expected a start within {MAX_START_DISTANCE_M:.0f} m of the mission area")
+        p0 = trajectory.flat(trajectory.t0)[0]
+        if math.hypot(p0[0] - start[0], p0[1] - start[1]) > 1.0:
+            t_join = t_closest
+    h0, airspeed = join_state(scenario, trajectory, t_join)
+    if heading is None:
+        heading = h0
+    w = scenario.simulation.wind
+    meta: dict[str, Any] = {"scenario": scenario.name, "mode": mode, "wind": [w.dx, w.dy],
+                            "wind_label": w.label()}
+    if trajectory.origin is not None:
+        meta["origin"] = trajectory.origin.as_dict()
+    res = simulate(trajectory, controller, plant, scenario.controller.Te,
+                   margin_s=scenario.simulation.margin_s, start=start, heading=heading,
+                   airspeed=airspeed, meta=meta)
+    if replanning:
+        switches = inner.switches
+        res.meta["replan"] = {
+            "records": [dict(r.__dict__) for r in inner.records],
+            "references": [{"t_switch": t if math.isfinite(t) else -1e300, "tau_switch": tau,
+                            "trajectory": _jsonable(tr.to_dict())} for t, tr, tau in switches],
+        }
+        return res, compute_metrics(res, trajectory, scenario.limits, switches)
+    return res, compute_metrics(res, trajectory, scenario.limits)
