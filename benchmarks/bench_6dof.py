@@ -11,7 +11,7 @@ from threadpoolctl import threadpool_limits
 
 from flatmpc.planning.planner import plan
 from flatmpc.sim.runner import run_case
-from flatmpc.settings.scenario import load_scenario
+from flatmpc.formats.scenario_file import load_scenario
 from flatmpc.settings.wind import Wind
 
 

@@ -47,7 +47,7 @@ import numpy as np
 from flatmpc.codegen import CompiledController, build, generate
 from flatmpc.planning.planner import plan
 from flatmpc.sim.runner import make_plant, run_case
-from flatmpc.settings.scenario import load_scenario
+from flatmpc.formats.scenario_file import load_scenario
 from flatmpc.settings.wind import parse_wind
 
 

@@ -35,7 +35,8 @@ from flatmpc.sim.runner import make_plant, run_case
 from flatmpc.settings.limits import Limits
 from flatmpc.control.mpc import TrackingMPC
 from flatmpc.planning.planner import plan
-from flatmpc.settings.scenario import ControllerSettings, load_scenario
+from flatmpc.settings.controller import ControllerSettings
+from flatmpc.formats.scenario_file import load_scenario
 from flatmpc.sim.loop import simulate
 from flatmpc.settings.wind import Wind
 

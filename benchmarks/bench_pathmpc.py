@@ -26,7 +26,7 @@ from flatmpc.control.mpc.linearize import air_relative_reference
 from flatmpc.control.mpc import TrackingMPC
 from flatmpc.control.mpc import PathMPC, PathSettings, SpeedLinearMPC, SpeedMPC
 from flatmpc.planning.planner import plan
-from flatmpc.settings.scenario import load_scenario
+from flatmpc.formats.scenario_file import load_scenario
 from flatmpc.settings.wind import parse_wind
 
 def _speed_gradient(traj, limits, settings) -> SpeedMPC:

@@ -14,7 +14,8 @@ from threadpoolctl import threadpool_limits
 
 from flatmpc.errors import InfeasibleTrajectoryError
 from flatmpc.planning.planner import plan
-from flatmpc.settings.scenario import Mission, load_scenario
+from flatmpc.settings.scenario import Mission
+from flatmpc.formats.scenario_file import load_scenario
 
 
 def random_mission(n: int, seed: int = 0) -> Mission:

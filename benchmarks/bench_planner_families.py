@@ -25,7 +25,7 @@ import numpy as np
 from flatmpc.errors import InfeasibleTrajectoryError
 from flatmpc.planning.shapes import figure_eight, lawnmower, random_walk, s_turns
 from flatmpc.planning.planner import plan
-from flatmpc.settings.scenario import load_scenario
+from flatmpc.formats.scenario_file import load_scenario
 
 
 def families(count: int) -> dict[str, list]:

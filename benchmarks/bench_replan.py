@@ -12,7 +12,7 @@ from threadpoolctl import threadpool_limits
 from flatmpc.errors import InfeasibleTrajectoryError
 from flatmpc.planning.planner import plan
 from flatmpc.control.replan import replan_from
-from flatmpc.settings.scenario import load_scenario
+from flatmpc.formats.scenario_file import load_scenario
 
 
 def main() -> None:

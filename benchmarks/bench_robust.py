@@ -109,7 +109,7 @@ def _fly(case: dict) -> dict:
 
     from flatmpc.planning.planner import plan
     from flatmpc.sim.runner import run_case
-    from flatmpc.settings.scenario import load_scenario
+    from flatmpc.formats.scenario_file import load_scenario
     from flatmpc.settings.wind import Wind
 
     with threadpool_limits(1):
@@ -278,7 +278,7 @@ def main() -> None:
         controller[key] = nums[0] if len(nums) == 1 else nums
     # --set and --noise are checked once here, on the settings every flight starts from
     from flatmpc.errors import FlatMPCError, ScenarioError
-    from flatmpc.settings.scenario import load_scenario
+    from flatmpc.formats.scenario_file import load_scenario
 
     paper = load_scenario("paper")
     if controller:

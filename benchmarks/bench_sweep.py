@@ -27,7 +27,7 @@ from threadpoolctl import threadpool_limits
 
 from flatmpc import sweep as S
 from flatmpc.planning.planner import plan
-from flatmpc.settings.scenario import load_scenario
+from flatmpc.formats.scenario_file import load_scenario
 
 
 def timed(spec, traj, out: Path, **kw) -> tuple[float, list[dict]]:

@@ -20,7 +20,7 @@ def _single_threaded_blas():
 
 @pytest.fixture(scope="session")
 def paper_scenario():
-    from flatmpc.settings.scenario import load_scenario
+    from flatmpc.formats.scenario_file import load_scenario
 
     return load_scenario("paper")
 

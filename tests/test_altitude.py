@@ -14,7 +14,8 @@ from hypothesis import strategies as st
 from flatmpc.errors import InfeasibleTrajectoryError, ScenarioError
 from flatmpc.settings.limits import Limits
 from flatmpc.planning.planner import plan, verify
-from flatmpc.settings.scenario import Mission, parse_scenario
+from flatmpc.settings.scenario import Mission
+from flatmpc.formats.scenario_file import parse_scenario
 from flatmpc.planning.trajectory import Trajectory
 
 ALTS = [180.0, 210.0, 240.0, 240.0, 225.0, 210.0, 190.0, 170.0]   # paper waypoints, climbing

@@ -11,7 +11,7 @@ import pytest
 from flatmpc.control.closest_point import ClosestPoint
 from flatmpc.planning.planner import plan
 from flatmpc.sim.runner import run_case
-from flatmpc.settings.scenario import load_scenario
+from flatmpc.formats.scenario_file import load_scenario
 
 ZURICH = Path(__file__).parents[1] / "scenarios" / "zurich-survey.plan"
 

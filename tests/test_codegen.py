@@ -20,7 +20,7 @@ from flatmpc.codegen.build import toolchain
 from flatmpc.errors import CodegenError, ScenarioError
 from flatmpc.planning.planner import plan
 from flatmpc.sim.runner import run_case
-from flatmpc.settings.scenario import load_scenario
+from flatmpc.formats.scenario_file import load_scenario
 from flatmpc.settings.wind import parse_wind
 
 MISSING = toolchain()

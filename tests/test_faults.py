@@ -25,7 +25,8 @@ from flatmpc.sim.metrics import compute_metrics
 from flatmpc.control.modes import make_controller
 from flatmpc.planning.planner import plan
 from flatmpc.sim.plant import UAV3DOFPlant
-from flatmpc.settings.scenario import Mission, load_scenario
+from flatmpc.settings.scenario import Mission
+from flatmpc.formats.scenario_file import load_scenario
 from flatmpc.sim.loop import SimResult, simulate
 
 from .conftest import FUZZ_COUNTS

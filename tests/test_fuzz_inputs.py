@@ -16,7 +16,7 @@ from hypothesis import strategies as st
 
 from flatmpc.errors import InfeasibleTrajectoryError, ScenarioError
 from flatmpc.planning.planner import plan, verify
-from flatmpc.settings.scenario import parse_scenario
+from flatmpc.formats.scenario_file import parse_scenario
 
 from .conftest import FUZZ_COUNTS
 

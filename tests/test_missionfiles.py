@@ -19,7 +19,7 @@ from flatmpc.cli import main
 from flatmpc.errors import ScenarioError
 from flatmpc.geo import Origin, to_geodetic
 from flatmpc.formats.missions import MERGE_RADIUS_M, parse_plan, parse_wpl, read_mission_file
-from flatmpc.settings.scenario import load_scenario
+from flatmpc.formats.scenario_file import load_scenario
 
 HOME = Origin(47.0, 8.0, 400.0)
 POS_M = 1e-6          # lat/lon written with full float precision come back to this [m]

@@ -454,7 +454,7 @@ def test_problem_sizes_its_weights_from_the_system():
     import dataclasses
 
     from flatmpc.models.uav3dof import UAV3DOF
-    from flatmpc.settings.scenario import ControllerSettings
+    from flatmpc.settings.controller import ControllerSettings
 
     s = ControllerSettings()
     p = Problem(UAV3DOF(), Limits(), s)
@@ -649,7 +649,7 @@ def test_the_standalone_qp_defaults_are_the_controller_settings_defaults():
     """LinearMPC has OSQP defaults of its own (it is usable without a scenario); they are
     the documented defaults of ``controller.osqp_*``, which the C export also carries."""
     from flatmpc.control.mpc import DEFAULT_OSQP
-    from flatmpc.settings.scenario import ControllerSettings
+    from flatmpc.settings.controller import ControllerSettings
 
     s = ControllerSettings()
     assert DEFAULT_OSQP["max_iter"] == s.osqp_max_iter

@@ -15,7 +15,7 @@ from flatmpc.control.mpc.linearize import dare_batch
 from flatmpc.control.mpc import PathMPC
 from flatmpc.control.mpc.qp import LinearMPC
 from flatmpc.sim.runner import run_case
-from flatmpc.settings.scenario import ControllerSettings
+from flatmpc.settings.controller import ControllerSettings
 from flatmpc.settings.wind import parse_wind
 
 

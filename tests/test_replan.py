@@ -9,7 +9,8 @@ import pytest
 
 from flatmpc.planning.planner import plan
 from flatmpc.sim.runner import references_from_meta, run_case
-from flatmpc.settings.scenario import Event, load_scenario
+from flatmpc.settings.scenario import Event
+from flatmpc.formats.scenario_file import load_scenario
 
 SCENARIOS = __import__("pathlib").Path(__file__).resolve().parents[1] / "scenarios"
 

@@ -16,7 +16,7 @@ import pytest
 
 from flatmpc import sweep as S
 from flatmpc.cli import main
-from flatmpc.settings.scenario import load_scenario
+from flatmpc.formats.scenario_file import load_scenario
 
 MISSION = """name = "replan-short"
 [mission]

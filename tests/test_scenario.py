@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from flatmpc.errors import ScenarioError
-from flatmpc.settings.scenario import builtin_names, load_scenario
+from flatmpc.formats.scenario_file import builtin_names, load_scenario
 from flatmpc.settings.wind import Wind, parse_wind
 
 GOOD = """

@@ -13,7 +13,7 @@ from flatmpc.settings.limits import Limits
 from flatmpc.sim.metrics import compute_metrics, path_distance
 from flatmpc.control.mpc import TrackingMPC
 from flatmpc.sim.plant import UAV3DOFPlant
-from flatmpc.settings.scenario import ControllerSettings
+from flatmpc.settings.controller import ControllerSettings
 from flatmpc.sim.loop import SimResult, simulate
 from flatmpc.planning.trajectory import Trajectory
 from flatmpc.settings.wind import Wind
@@ -214,7 +214,7 @@ def test_default_start_is_on_the_flown_reference_under_a_strong_headwind(short_s
     so the flight starts without a transient."""
     from flatmpc.planning.planner import plan
     from flatmpc.sim.runner import run_case
-    from flatmpc.settings.scenario import load_scenario
+    from flatmpc.formats.scenario_file import load_scenario
 
     sc = load_scenario(short_scenario)
     sc = sc.with_(simulation=dataclasses.replace(sc.simulation, wind=Wind.from_meteo(8.0, 0.0)))

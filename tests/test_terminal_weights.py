@@ -8,7 +8,7 @@ import numpy as np
 from flatmpc.control.mpc import linearize
 from flatmpc.planning.planner import plan
 from flatmpc.control.mpc import PathMPC
-from flatmpc.settings.scenario import load_scenario
+from flatmpc.formats.scenario_file import load_scenario
 
 
 def test_weights_of_every_cell_match_each_cells_own_and_follow_the_wind(monkeypatch):

@@ -23,7 +23,8 @@ from flatmpc.planning.planner import Plan, plan, plan_scenario, plan_trajectory,
 from flatmpc.sim.plant import Plant, UAV3DOFPlant
 from flatmpc.control.replan import ReplanningController
 from flatmpc.sim.runner import run_case
-from flatmpc.settings.scenario import Event, Mission, MovingTarget, Scenario, load_scenario
+from flatmpc.settings.scenario import Event, Mission, MovingTarget, Scenario
+from flatmpc.formats.scenario_file import load_scenario
 from flatmpc.sim.loop import SimResult, simulate
 from flatmpc.planning.trajectory import Trajectory
 from flatmpc.settings.wind import Wind

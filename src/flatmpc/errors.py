@@ -8,10 +8,7 @@ what was expected.
 
 from __future__ import annotations
 
-import math
-
 __all__ = [
-    "check_number",
     "CodegenError",
     "FlatMPCError",
     "ScenarioError",
@@ -103,16 +100,6 @@ class SolverError(FlatMPCError, RuntimeError):
 
 class SimulationError(FlatMPCError, RuntimeError):
     """A simulation cannot start (bad plant/controller combination, ...)."""
-
-
-def check_number(field: str, v: object, lo: float = 0.0, *, open_lo: bool = True) -> float:
-    """``v`` as a float if it is a finite number above ``lo`` (``>= lo`` with
-    ``open_lo=False``); else :class:`ScenarioError` naming ``field`` and the value."""
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
-            or v < lo or (open_lo and v == lo):
-        raise ScenarioError(f"{field}: expected a finite number {'>' if open_lo else '>='} "
-                            f"{lo}, got {v!r}")
-    return float(v)
 
 
 class CodegenError(FlatMPCError, RuntimeError):

@@ -42,7 +42,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from flatmpc.codegen import build, generate
     from flatmpc.planning.planner import plan
-    from flatmpc.settings.scenario import load_scenario
+    from flatmpc.formats.scenario_file import load_scenario
     from flatmpc.commands import print_warnings
     from flatmpc.commands.simulate import _override
 

@@ -58,7 +58,7 @@ def _fly(case: tuple, plant: str, traj_data: dict) -> dict[str, Any]:
     from threadpoolctl import threadpool_limits
 
     from flatmpc.sim.runner import run_case
-    from flatmpc.settings.scenario import load_scenario
+    from flatmpc.formats.scenario_file import load_scenario
     from flatmpc.planning.trajectory import Trajectory
     from flatmpc.settings.wind import Wind
 
@@ -80,7 +80,7 @@ def run(args: argparse.Namespace) -> int:
     from flatmpc.planning.planner import plan
     from flatmpc.plots.flight import plot_errors_inputs, plot_flight_3d, plot_flights_3d
     from flatmpc.plots.trajectory import plot_reference_inputs, plot_reference_path
-    from flatmpc.settings.scenario import load_scenario
+    from flatmpc.formats.scenario_file import load_scenario
     from flatmpc.sim.loop import SimResult
     from flatmpc.commands.trajectory import plan_summary
 

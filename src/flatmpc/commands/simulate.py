@@ -139,7 +139,7 @@ def _override(sc: Any, args: argparse.Namespace) -> Any:
 def run(args: argparse.Namespace) -> int:
     from flatmpc.control.modes import MODES
     from flatmpc.planning.planner import plan
-    from flatmpc.settings.scenario import load_scenario
+    from flatmpc.formats.scenario_file import load_scenario
 
     from flatmpc.commands import print_warnings
 

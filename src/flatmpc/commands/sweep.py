@@ -158,7 +158,7 @@ def build_spec(args: argparse.Namespace) -> Any:
     inside :func:`named_options` to have them name the option.
     """
     from flatmpc.control.modes import MODE_NAMES
-    from flatmpc.settings.scenario import load_scenario
+    from flatmpc.formats.scenario_file import load_scenario
     from flatmpc.sweep import (
         GUST_PRESETS,
         SweepSpec,

@@ -78,7 +78,7 @@ def samples_csv(traj, rate: float) -> str:  # noqa: ANN001 - a Trajectory
 def run(args: argparse.Namespace) -> int:
     from flatmpc.formats.results import atomic_write_text, save_trajectory
     from flatmpc.planning.planner import plan
-    from flatmpc.settings.scenario import load_scenario
+    from flatmpc.formats.scenario_file import load_scenario
     from flatmpc.commands import print_warnings
 
     sc = load_scenario(args.scenario)

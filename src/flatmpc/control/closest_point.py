@@ -54,14 +54,9 @@ import numpy as np
 
 from flatmpc.errors import ScenarioError
 from flatmpc.planning.trajectory import Trajectory
+from flatmpc.validate import positive
 
 __all__ = ["ClosestPoint", "RetimingPolicy", "Retimer"]
-
-
-def _positive(name: str, v: object) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-        raise ScenarioError(f"{name}: expected a finite number > 0, got {v!r}")
-    return float(v)
 
 
 class _Jet:
@@ -146,14 +141,14 @@ class ClosestPoint:
             raise ScenarioError(f"trajectory: expected a flatmpc.Trajectory, "
                                 f"got {type(trajectory).__name__}")
         self.trajectory = trajectory
-        self.window_s = _positive("window_s", window_s)
-        self.table_dt = _positive("table_dt", table_dt)
+        self.window_s = positive("window_s", window_s)
+        self.table_dt = positive("table_dt", table_dt)
         if self.table_dt > self.window_s:
             raise ScenarioError(f"table_dt: expected a value <= window_s = {self.window_s} s, "
                                 f"got {self.table_dt}")
         self.initial_window_s = (None if initial_window_s is None
-                                 else _positive("initial_window_s", initial_window_s))
-        self.tol = _positive("tol", tol)
+                                 else positive("initial_window_s", initial_window_s))
+        self.tol = positive("tol", tol)
         if isinstance(max_iter, bool) or not isinstance(max_iter, int) or max_iter < 1:
             raise ScenarioError(f"max_iter: expected an integer >= 1, got {max_iter!r}")
         self.max_iter = max_iter
@@ -360,7 +355,7 @@ class Retimer:
         if not isinstance(closest, ClosestPoint):
             raise ScenarioError(f"closest: expected a ClosestPoint, got {type(closest).__name__}")
         self.closest = closest
-        self.Te = _positive("Te", Te)
+        self.Te = positive("Te", Te)
         if not isinstance(policy, RetimingPolicy):
             raise ScenarioError(f"policy: expected a RetimingPolicy, got {type(policy).__name__}")
         self.policy = policy

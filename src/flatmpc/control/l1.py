@@ -54,13 +54,14 @@ from dataclasses import dataclass
 import numpy as np
 
 from flatmpc.control.base import Controller, SolverStatus, StepInfo
-from flatmpc.errors import ScenarioError, check_number
+from flatmpc.errors import ScenarioError
 from flatmpc.settings.limits import Limits
 from flatmpc.models.uav3dof import G
 from flatmpc.control.closest_point import ClosestPoint
 from flatmpc.planning.trajectory import Trajectory
 from flatmpc.settings.wind import Wind
 from flatmpc.control.wind_estimator import WindEstimator
+from flatmpc.validate import number
 
 __all__ = ["L1Settings", "L1Guidance"]
 
@@ -69,7 +70,7 @@ _RATE_MARGIN = 1.0 - 1e-9
 
 
 def _num(name: str, v: object, lo: float, *, open_lo: bool = True) -> float:
-    return check_number(f"l1.{name}", v, lo, open_lo=open_lo)
+    return number(f"l1.{name}", v, lo=lo, lo_open=open_lo)
 
 
 @dataclass(frozen=True)

@@ -13,20 +13,9 @@ import numpy as np
 
 from flatmpc.errors import ScenarioError
 from flatmpc.settings.scenario import Mission
+from flatmpc.validate import integer, positive
 
 __all__ = ["random_walk", "s_turns", "lawnmower", "figure_eight", "with_altitudes"]
-
-
-def _positive(name: str, v: float) -> float:
-    if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-        raise ScenarioError(f"{name}: expected a finite number > 0, got {v!r}")
-    return float(v)
-
-
-def _count(name: str, v: int, lo: int) -> int:
-    if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
-        raise ScenarioError(f"{name}: expected an integer >= {lo}, got {v!r}")
-    return int(v)
 
 
 def _mission(points: np.ndarray, altitude: float) -> Mission:
@@ -41,8 +30,8 @@ def random_walk(n: int, seed: int = 0, leg: tuple[float, float] = (400.0, 700.0)
     Each leg's length is uniform in ``leg`` [m]; each heading change after the first leg
     is uniform in ``±turn_deg`` [deg].
     """
-    _count("n", n, 1)
-    lo, hi = (_positive("leg[0]", leg[0]), _positive("leg[1]", leg[1]))
+    integer("n", n, lo=1)
+    lo, hi = (positive("leg[0]", leg[0]), positive("leg[1]", leg[1]))
     rng = np.random.default_rng(seed)
     psi, pts = 0.0, [np.zeros(2)]
     for i in range(n):
@@ -56,8 +45,8 @@ def s_turns(pairs: int, turn_deg: float = 100.0, link: float = 400.0, leg: float
             altitude: float = 150.0) -> Mission:
     """``pairs`` S-turns: a turn of ``turn_deg`` one way, a short ``link`` [m], the same turn
     the other way, then a ``leg`` [m]; two opposite turns adding up to ``2·turn_deg``."""
-    _count("pairs", pairs, 1)
-    link, leg = _positive("link", link), _positive("leg", leg)
+    integer("pairs", pairs, lo=1)
+    link, leg = positive("link", link), positive("leg", leg)
     a = math.radians(turn_deg)
     psi, pts = 0.0, [np.zeros(2), np.array([leg, 0.0])]
     for _ in range(pairs):
@@ -71,9 +60,9 @@ def lawnmower(lanes: int, lane_length: float = 1000.0, spacing: float = 200.0,
               altitude: float = 150.0, lead_in: float = 400.0) -> Mission:
     """A survey of ``lanes`` parallel north–south lanes ``spacing`` [m] apart (stepping
     east), entered after a ``lead_in`` [m] straight; each lane end is a waypoint."""
-    _count("lanes", lanes, 1)
-    L, s, lead = (_positive("lane_length", lane_length), _positive("spacing", spacing),
-                  _positive("lead_in", lead_in))
+    integer("lanes", lanes, lo=1)
+    L, s, lead = (positive("lane_length", lane_length), positive("spacing", spacing),
+                  positive("lead_in", lead_in))
     pts = [np.array([-lead, 0.0])]
     for i in range(lanes):
         y = i * s
@@ -89,10 +78,10 @@ def figure_eight(radius: float = 300.0, points_per_loop: int = 8, loops: int = 1
     opposite senses, both entered heading east; ``points_per_loop`` waypoints per circle,
     ending back at the crossing. The start is ``lead_in`` [m] west of the crossing, heading
     east, so the vehicle enters the first circle from straight flight."""
-    R = _positive("radius", radius)
-    n = _count("points_per_loop", points_per_loop, 4)
-    _count("loops", loops, 1)
-    lead = _positive("lead_in", lead_in)
+    R = positive("radius", radius)
+    n = integer("points_per_loop", points_per_loop, lo=4)
+    integer("loops", loops, lo=1)
+    lead = positive("lead_in", lead_in)
     pts = [np.array([0.0, -lead]), np.zeros(2)]
     th = 2 * np.pi * np.arange(1, n + 1) / n
     for _ in range(loops):

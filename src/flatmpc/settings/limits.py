@@ -6,14 +6,9 @@ import math
 from dataclasses import dataclass
 
 from flatmpc.errors import ScenarioError
+from flatmpc.validate import number
 
 __all__ = ["Limits"]
-
-
-def _finite(name: str, v: object) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise ScenarioError(f"{name}: expected a finite number, got {v!r}")
-    return float(v)
 
 
 @dataclass(frozen=True)
@@ -63,7 +58,7 @@ class Limits:
     def __post_init__(self) -> None:
         for f in ("airspeed_min", "airspeed_max", "bank", "airspeed_rate", "bank_rate",
                   "climb_rate", "sink_rate", "vertical_accel"):
-            object.__setattr__(self, f, _finite(f"limits.{f}", getattr(self, f)))
+            object.__setattr__(self, f, number(f"limits.{f}", getattr(self, f)))
         if self.airspeed_min <= 0:
             raise ScenarioError(f"limits.airspeed: minimum must be > 0 m/s, got {self.airspeed_min}")
         if self.airspeed_min > self.airspeed_max:

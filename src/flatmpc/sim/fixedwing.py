@@ -13,7 +13,6 @@ so a step of 0.01 s costs on the order of 0.1 ms.
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 
@@ -23,15 +22,9 @@ from flatmpc.models.fixedwing import AEROSONDE, FixedWingParams, TrimResult, _co
 from flatmpc.sim.plant import Plant
 from flatmpc.sim.turbulence import PRESETS, DrydenTurbulence, altitude_band_for
 from flatmpc.settings.wind import Wind
+from flatmpc.validate import number
 
 __all__ = ["FixedWingPlant"]
-
-
-def _finite(name: str, v: Any) -> float:
-    if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)) \
-            or not math.isfinite(v):
-        raise ScenarioError(f"{name}: expected a finite number, got {v!r}")
-    return float(v)
 
 
 class FixedWingPlant(Plant):
@@ -93,18 +86,18 @@ class FixedWingPlant(Plant):
             raise ScenarioError(f"params: expected a FixedWingParams, got {type(params).__name__}")
         if not isinstance(design, AutopilotDesign):
             raise ScenarioError(f"design: expected an AutopilotDesign, got {type(design).__name__}")
-        inner_dt = _finite("inner_dt", inner_dt)
+        inner_dt = number("inner_dt", inner_dt)
         if not 0.0 < inner_dt <= 0.02:
             raise ScenarioError(f"inner_dt: expected a value in (0, 0.02] s, got {inner_dt}")
         try:
-            lo, hi = (_finite(f"airspeed[{i}]", v) for i, v in enumerate(airspeed))
+            lo, hi = (number(f"airspeed[{i}]", v) for i, v in enumerate(airspeed))
         except (TypeError, ValueError) as exc:
             if isinstance(exc, ScenarioError):
                 raise
             raise ScenarioError(f"airspeed: expected (min, max) in m/s, got {airspeed!r}") from None
         if not 0.0 < lo < hi:
             raise ScenarioError(f"airspeed: expected 0 < min < max m/s, got {airspeed!r}")
-        bank = _finite("bank", bank)
+        bank = number("bank", bank)
         if not 0.0 < bank < 0.5 * math.pi:
             raise ScenarioError(f"bank: expected a value in (0, pi/2) rad, got {bank}")
         self.wind = wind
@@ -115,9 +108,9 @@ class FixedWingPlant(Plant):
         self.inner_dt = inner_dt
         self.va_lim = (lo, hi)
         self.bank_lim = bank
-        self.min_airspeed = _finite("min_airspeed", min_airspeed)
-        self.max_bank = _finite("max_bank", max_bank)
-        self.max_pitch = _finite("max_pitch", max_pitch)
+        self.min_airspeed = number("min_airspeed", min_airspeed)
+        self.max_bank = number("max_bank", max_bank)
+        self.max_pitch = number("max_pitch", max_pitch)
         self._core = _core(params)
         self._wind = (float(wind.dx), float(wind.dy), 0.0)
         self._trims: dict[float, tuple[TrimResult, AutopilotGains]] = {}
@@ -151,8 +144,8 @@ class FixedWingPlant(Plant):
         if pos[2] <= 0.0:
             raise ScenarioError(f"position: altitude must be > 0 m for the 6-DOF plant, "
                                 f"got {pos[2]}")
-        heading = _finite("heading", heading)
-        airspeed = _finite("airspeed", airspeed)
+        heading = number("heading", heading)
+        airspeed = number("airspeed", airspeed)
         key = round(airspeed, 9)
         if key not in self._trims:
             tr = trim(airspeed, self.params)
@@ -184,8 +177,8 @@ class FixedWingPlant(Plant):
         ``ḣ_ref``, the pitch command gets the flight-path angle ``asin(ḣ_ref / V_a)`` as
         feed-forward, and the airspeed command becomes ``sqrt(v_a² + ḣ_ref²)`` so that the
         horizontal airspeed is the commanded ``v_a`` of the planar model."""
-        self.altitude_command = _finite("altitude", altitude)
-        self.climb_command = _finite("climb_rate", climb_rate)
+        self.altitude_command = number("altitude", altitude)
+        self.climb_command = number("climb_rate", climb_rate)
 
     def step(self, u_cmd: np.ndarray, dt: float) -> None:
         """Advance ``dt`` [s] holding the saturated command ``(v_a, Φ)``.
@@ -200,7 +193,7 @@ class FixedWingPlant(Plant):
         if self.status == "not reset":
             raise ScenarioError("FixedWingPlant.step: call reset(position, heading, airspeed) "
                                 "first")
-        dt = _finite("dt", dt)
+        dt = number("dt", dt)
         if dt <= 0.0:
             raise ScenarioError(f"dt: expected a value > 0 s, got {dt}")
         if self.status != "ok":

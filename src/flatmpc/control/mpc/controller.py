@@ -32,7 +32,7 @@ from flatmpc.control.base import Controller, StepInfo
 from flatmpc.errors import ScenarioError
 from flatmpc.settings.limits import Limits
 from flatmpc.control.mpc.linearize import WIND_DIM
-from flatmpc.settings.scenario import ControllerSettings
+from flatmpc.settings.controller import ControllerSettings
 from flatmpc.planning.trajectory import Trajectory
 from flatmpc.settings.wind import Wind
 from flatmpc.control.wind_estimator import MIN_GUST_TIME_CONSTANT, WindEstimator

@@ -28,7 +28,7 @@ from flatmpc.errors import ScenarioError
 from flatmpc.settings.limits import Limits
 from flatmpc.control.mpc.linearize import WIND_DIM, LinearizationTable, discretize
 from flatmpc.models.uav3dof import closed_form_step, is_builtin_uav
-from flatmpc.settings.scenario import ControllerSettings
+from flatmpc.settings.controller import ControllerSettings
 from flatmpc.planning.trajectory import Trajectory
 from flatmpc.control.mpc.varsampling import alpha_linearization
 from flatmpc.control.mpc.qp import LinearMPC, MPCSolution

@@ -58,7 +58,7 @@ __all__ = ["DEFAULT_OSQP", "LinearMPC", "MPCSolution", "SOLVED_STATUSES"]
 #: OSQP settings used unless overridden (deviation variables: absolute tolerances in m, rad).
 #: The termination test every 10 iterations and the limit of 150 are the defaults of
 #: ``controller.osqp_check_termination`` and ``controller.osqp_max_iter``
-#: (:class:`~flatmpc.settings.scenario.ControllerSettings` has why).
+#: (:class:`~flatmpc.settings.controller.ControllerSettings` has why).
 DEFAULT_OSQP: dict[str, Any] = {
     "verbose": False,
     "eps_abs": 1e-4,

@@ -14,7 +14,7 @@ from flatmpc.errors import ScenarioError
 from flatmpc.settings.limits import Limits
 from flatmpc.control.mpc.linearize import WIND_DIM, air_relative_reference
 from flatmpc.models.uav3dof import is_builtin_uav, wind_flat_maps
-from flatmpc.settings.scenario import ControllerSettings
+from flatmpc.settings.controller import ControllerSettings
 from flatmpc.planning.trajectory import Trajectory
 
 __all__ = ["ReferenceSampler", "WindTiming", "controller_sampler", "retime_flags"]

@@ -1,23 +1,24 @@
 """Settings of the path-following clock and the α strategies beyond
-:class:`~flatmpc.settings.scenario.ControllerSettings`."""
+:class:`~flatmpc.settings.controller.ControllerSettings`."""
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
 
-from flatmpc.errors import ScenarioError, check_number
+from flatmpc.errors import ScenarioError
+from flatmpc.validate import number
 
 __all__ = ["PathSettings"]
 
 
 def _num(name: str, v: object, *, lo: float = 0.0, open_lo: bool = True) -> float:
-    return check_number(f"path.{name}", v, lo, open_lo=open_lo)
+    return number(f"path.{name}", v, lo=lo, lo_open=open_lo)
 
 
 @dataclass(frozen=True)
 class PathSettings:
-    """Settings of the path-following modes beyond :class:`~flatmpc.settings.scenario.ControllerSettings`.
+    """Settings of the path-following modes beyond :class:`~flatmpc.settings.controller.ControllerSettings`.
 
     Attributes
     ----------

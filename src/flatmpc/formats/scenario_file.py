@@ -1,0 +1,255 @@
+"""Scenario files: TOML files (or built-in names) describing a mission, limits and settings.
+
+A scenario file has the tables ``[mission]``, ``[limits]``, ``[controller]``,
+``[planner]`` and ``[simulation]`` (all but ``[mission]`` optional) and an optional
+array ``[[events]]``. Unknown keys are errors (a misspelled key must not be silently
+ignored). Every error is a :class:`~flatmpc.errors.ScenarioError` whose message names
+the file, the key and what was expected.
+
+Built-in scenarios live in ``flatmpc/scenarios/*.toml``; :func:`builtin_names` lists
+them and :func:`load_scenario` accepts either a path or a built-in name.
+
+A ground station's mission file (QGroundControl ``.plan``, MAVLink WPL 110
+``.waypoints`` / ``.txt``; :mod:`flatmpc.formats.missions`) is a scenario too, with the default
+limits and settings; a TOML scenario can fly one with its own limits and settings through
+``[mission] file = "survey.plan"`` (relative to the TOML file). The mission then carries
+its geodetic origin (the file's home), and so does a TOML mission that gives ``origin =
+[lat_deg, lon_deg, alt_m]`` for its local coordinates. What a mission file asks for and
+flatmpc does not fly is in :attr:`Scenario.warnings`, never dropped silently.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from collections.abc import Mapping
+from dataclasses import fields, replace
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from flatmpc.errors import ScenarioError
+from flatmpc.geo import Origin
+from flatmpc.settings import (ControllerSettings, Event, Limits, Mission, MovingTarget,
+                              PlannerSettings, Scenario, SimulationSettings, Wind)
+from flatmpc.validate import number, points, table, vector
+
+__all__ = ["builtin_names", "load_scenario", "parse_scenario"]
+
+# --------------------------------------------------------------------------- parsing
+_MISSION_KEYS = {"start", "start_heading", "start_airspeed", "waypoints", "file", "origin"}
+_LIMIT_KEYS = {"airspeed", "bank", "airspeed_rate", "bank_rate", "climb_rate", "sink_rate",
+               "vertical_accel"}
+_SIM_KEYS = {"wind", "wind_speed", "wind_from_deg", "plant", "gusts", "seed", "margin_s",
+             "path_start", "path_start_heading", "noise_std", "delay_steps", "nan_rate",
+             "outlier_rate"}
+_TOP_KEYS = {"name", "mission", "limits", "controller", "planner", "simulation", "events",
+             "moving_target"}
+
+
+def _dataclass_from(cls: type, where: str, values: Mapping[str, Any]) -> Any:
+    names = {f.name for f in fields(cls)}
+    table(where, values, names)
+    kwargs = {k: (tuple(v) if isinstance(v, list) else v) for k, v in values.items()}
+    return cls(**kwargs)
+
+
+def _file_mission(m: Mapping[str, Any], base_dir: Path | None) -> tuple[Mission, Any]:
+    """The mission of ``[mission] file = ...`` and its :class:`~flatmpc.formats.missions.MissionFile`."""
+    from flatmpc.formats.missions import read_mission_file
+
+    for k in ("start", "waypoints"):
+        if k in m:
+            raise ScenarioError(f"mission.{k}: give either 'file' or 'start' and 'waypoints', not both")
+    f = m["file"]
+    if not isinstance(f, str) or not f:
+        raise ScenarioError(f"mission.file: expected the path of a mission file, got {f!r}")
+    given = Origin.from_sequence(m["origin"], "mission.origin") if "origin" in m else None
+    path = Path(f) if base_dir is None or Path(f).is_absolute() else base_dir / f
+    try:
+        mf = read_mission_file(path, given)
+    except ScenarioError as e:
+        raise ScenarioError(f"mission.file: {e}") from None
+    return Mission(mf.start, mf.waypoints, m.get("start_heading"), m.get("start_airspeed")), mf
+
+
+def _file_cruise_speed(mf: Any, limits: Limits) -> tuple[float | None, str | None]:
+    """A mission file's commanded speed within ``limits.airspeed``, and a note if clipped."""
+    v = mf.cruise_speed
+    if v is None:
+        return None, None
+    c = min(max(v, limits.airspeed_min), limits.airspeed_max)
+    if c == v:
+        return v, None
+    return c, (f"commanded speed {v:g} m/s outside limits.airspeed [{limits.airspeed_min:g}, "
+               f"{limits.airspeed_max:g}]: cruise speed {c:g} m/s")
+
+
+def parse_scenario(data: Mapping[str, Any], name: str = "scenario", source: str = "<api>",
+                   base_dir: str | Path | None = None) -> Scenario:
+    """Build a :class:`Scenario` from a parsed TOML mapping (errors name ``source``).
+
+    ``base_dir`` is where a relative ``[mission] file`` is looked for (default: the
+    working directory); :func:`load_scenario` passes the TOML file's directory.
+    """
+    try:
+        table("top level", data, _TOP_KEYS)
+        if "mission" not in data:
+            raise ScenarioError("[mission]: missing table (needs 'start' and 'waypoints', or 'file')")
+        m = table("mission", data["mission"], _MISSION_KEYS)
+        mfile = None
+        origin = None
+        if "file" in m:
+            mission, mfile = _file_mission(m, None if base_dir is None else Path(base_dir))
+            origin = mfile.origin
+        else:
+            for k in ("start", "waypoints"):
+                if k not in m:
+                    raise ScenarioError(f"mission.{k}: missing key")
+            start = vector("mission.start", m["start"], (2, 3))
+            wps = points("mission.waypoints", m["waypoints"])
+            mission = Mission(start, wps, m.get("start_heading"), m.get("start_airspeed"))
+            if "origin" in m:
+                origin = Origin.from_sequence(m["origin"], "mission.origin")
+
+        lt = table("limits", data.get("limits", {}), _LIMIT_KEYS)
+        lk: dict[str, float] = {}
+        if "airspeed" in lt:
+            a = vector("limits.airspeed", lt["airspeed"], 2)
+            lk["airspeed_min"], lk["airspeed_max"] = float(a[0]), float(a[1])
+        for k in ("bank", "airspeed_rate", "bank_rate", "climb_rate", "sink_rate", "vertical_accel"):
+            if k in lt:
+                lk[k] = number(f"limits.{k}", lt[k])
+        limits = Limits(**lk)
+
+        controller = _dataclass_from(ControllerSettings, "controller", data.get("controller", {}))
+        planner = _dataclass_from(PlannerSettings, "planner", data.get("planner", {}))
+        warnings: tuple[str, ...] = ()
+        if mfile is not None:
+            # the file's commanded speed, unless the scenario gives planner.cruise_speed
+            speed, note = _file_cruise_speed(mfile, limits)
+            if speed is not None and "cruise_speed" not in data.get("planner", {}):
+                planner = replace(planner, cruise_speed=speed)
+            notes = list(mfile.notes) + ([note] if note and planner.cruise_speed == speed else [])
+            if notes:
+                warnings = (f"{Path(mfile.source).name}: {'; '.join(notes)}",)
+
+        st = dict(table("simulation", data.get("simulation", {}), _SIM_KEYS))
+        wind = Wind()
+        if "wind" in st and ("wind_speed" in st or "wind_from_deg" in st):
+            raise ScenarioError("simulation.wind: give either 'wind' = [dx, dy] or 'wind_speed' and "
+                                "'wind_from_deg', not both")
+        if "wind" in st:
+            w = vector("simulation.wind", st.pop("wind"), 2)
+            wind = Wind(float(w[0]), float(w[1]))
+        elif "wind_speed" in st or "wind_from_deg" in st:
+            sp = number("simulation.wind_speed", st.pop("wind_speed", 0.0), lo=0.0)
+            fr = number("simulation.wind_from_deg", st.pop("wind_from_deg", 0.0))
+            wind = Wind.from_meteo(sp, math.radians(fr))
+        if "path_start" in st:
+            st["path_start"] = vector("simulation.path_start", st["path_start"], 3)
+        sim = SimulationSettings(wind=wind, **st)
+        if wind.speed >= limits.airspeed_min:
+            raise ScenarioError(
+                f"simulation.wind: speed {wind.speed:.2f} m/s must be below the minimum airspeed "
+                f"{limits.airspeed_min} m/s, or the vehicle cannot make headway")
+
+        evs = data.get("events", [])
+        if not isinstance(evs, list):
+            raise ScenarioError(f"[[events]]: expected an array of tables, got {evs!r}")
+        events = []
+        for i, ev in enumerate(evs):
+            e = table(f"events[{i}]", ev, {"at", "waypoints"})
+            if "at" not in e or "waypoints" not in e:
+                raise ScenarioError(f"events[{i}]: expected keys 'at' and 'waypoints'")
+            w = points(f"events[{i}].waypoints", e["waypoints"])
+            w[np.isnan(w[:, 2]), 2] = mission.start[2]
+            events.append(Event(number(f"events[{i}].at", e["at"], lo=0.0), w))
+        target = None
+        if "moving_target" in data:
+            mtab = table("moving_target", data["moving_target"], {"times", "positions", "replan_period"})
+            for k in ("times", "positions"):
+                if k not in mtab:
+                    raise ScenarioError(f"moving_target.{k}: missing key")
+            if not isinstance(mtab["times"], list):
+                raise ScenarioError(f"moving_target.times: expected a list of times, got {mtab['times']!r}")
+            times = np.array([number(f"moving_target.times[{i}]", v) for i, v in enumerate(mtab["times"])])
+            pos = points("moving_target.positions", mtab["positions"])
+            pos[np.isnan(pos[:, 2]), 2] = mission.start[2]
+            target = MovingTarget(times, pos, number("moving_target.replan_period",
+                                                   mtab.get("replan_period", 10.0), lo=0.0, lo_open=True))
+        nm = data.get("name", name)
+        if not isinstance(nm, str):
+            raise ScenarioError(f"name: expected a string, got {nm!r}")
+        return Scenario(nm, mission, limits, controller, planner, sim,
+                        tuple(sorted(events, key=lambda e: e.at)), source, target, origin, warnings)
+    except ScenarioError as e:
+        raise ScenarioError(f"{source}: {e}") from None
+    except TypeError as e:  # wrong value types reaching a dataclass
+        raise ScenarioError(f"{source}: {e}") from None
+
+
+def builtin_names() -> list[str]:
+    """Names of the built-in scenarios (``paper``, ``paper-literal``, ...)."""
+    root = resources.files("flatmpc") / "scenarios"
+    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
+
+
+def load_scenario(spec: str | Path) -> Scenario:
+    """Load a scenario from a TOML path, a mission file or a built-in name.
+
+    A path ending in ``.plan``, ``.waypoints`` or ``.txt`` is a mission file
+    (:mod:`flatmpc.formats.missions`) flown with the default limits and settings (its
+    DO_CHANGE_SPEED as the planner's cruise speed); its name is the file's stem.
+
+    Raises
+    ------
+    ScenarioError
+        If the file cannot be read or parsed, or a key is missing, misspelled or invalid.
+    """
+    from flatmpc.formats.missions import MISSION_SUFFIXES
+
+    spec_s = str(spec)
+    path = Path(spec_s)
+    if path.suffix.lower() in MISSION_SUFFIXES:
+        return _from_mission_file(path, spec_s)
+    if not spec_s.endswith(".toml") and not path.is_file():
+        # a built-in name is the built-in even where a directory of that name (e.g. an
+        # output directory "paper/") sits in the working directory
+        if path.is_dir() and spec_s not in builtin_names():
+            raise ScenarioError(f"scenario {spec_s!r}: is a directory, not a scenario file")
+        if spec_s in builtin_names():
+            text = (resources.files("flatmpc") / "scenarios" / f"{spec_s}.toml").read_text()
+            src = f"built-in scenario '{spec_s}'"
+            return parse_scenario(_loads(text, src), spec_s, src)
+        raise ScenarioError(f"scenario {spec_s!r}: no such file, and not a built-in scenario "
+                            f"(built-ins: {', '.join(builtin_names())})")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except OSError as e:
+        raise ScenarioError(f"{spec_s}: cannot read the scenario file ({e.strerror})") from None
+    except UnicodeDecodeError:
+        raise ScenarioError(f"{spec_s}: not a UTF-8 text file") from None
+    return parse_scenario(_loads(text, spec_s), path.stem, spec_s, path.parent)
+
+
+def _from_mission_file(path: Path, spec: str) -> Scenario:
+    from flatmpc.formats.missions import read_mission_file
+
+    mf = read_mission_file(path)
+    limits = Limits()
+    speed, note = _file_cruise_speed(mf, limits)
+    notes = list(mf.notes) + ([note] if note else [])
+    warnings = (f"{path.name}: {'; '.join(notes)}",) if notes else ()
+    return Scenario(path.stem, Mission(mf.start, mf.waypoints), limits,
+                    planner=PlannerSettings(cruise_speed=speed), source=spec, origin=mf.origin,
+                    warnings=warnings)
+
+
+def _loads(text: str, src: str) -> dict[str, Any]:
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError(f"{src}: not valid TOML ({e})") from None
