@@ -71,7 +71,7 @@ def dompc_steps(sc, traj, seconds: float = 10.0) -> dict[str, float]:
     import casadi as ca
     import do_mpc
 
-    from flatmpc.control.mpc.linearize import air_relative_reference
+    from flatmpc.control.mpc.discretize import air_relative_reference
     from flatmpc.control.mpc import WindTiming, controller_sampler
 
     c = sc.controller

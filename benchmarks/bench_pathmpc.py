@@ -22,7 +22,7 @@ from threadpoolctl import threadpool_limits
 
 from bench_mpc import timed_loop  # the same timed closed loop (this directory)
 from flatmpc.commands.simulate import make_plant
-from flatmpc.control.mpc.linearize import air_relative_reference
+from flatmpc.control.mpc.discretize import air_relative_reference
 from flatmpc.control.mpc import TrackingMPC
 from flatmpc.control.mpc import PathMPC, PathSettings, SpeedLinearMPC, SpeedMPC
 from flatmpc.planning.planner import plan

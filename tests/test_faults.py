@@ -19,7 +19,8 @@ import pytest
 
 from flatmpc.control.base import Controller, SolverStatus
 from flatmpc.errors import ResultFileError, ScenarioError, SimulationError, TrajectoryFileError
-from flatmpc.sim.sensors import MeasurementGuard, SensorFaults
+from flatmpc.control.guard import MeasurementGuard
+from flatmpc.sim.sensors import SensorFaults
 from flatmpc.formats.results import load_result, load_trajectory, save_result, save_trajectory
 from flatmpc.sim.metrics import compute_metrics
 from flatmpc.control.modes import make_controller

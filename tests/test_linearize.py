@@ -10,14 +10,8 @@ from scipy.linalg import solve_discrete_are
 
 from flatmpc.errors import ScenarioError
 from flatmpc.models.flat import FlatSystem
-from flatmpc.control.mpc.linearize import (
-    LinearizationTable,
-    air_relative_reference,
-    dare_batch,
-    discrete_jacobians,
-    discretize,
-    wind_jacobian,
-)
+from flatmpc.control.mpc.linearization import LinearizationTable
+from flatmpc.control.mpc.discretize import (air_relative_reference, dare_batch, discrete_jacobians, discretize, wind_jacobian)
 from flatmpc.models.uav3dof import UAV3DOF
 from flatmpc.planning.trajectory import Trajectory
 

@@ -10,7 +10,7 @@ from scipy.interpolate import make_interp_spline
 from flatmpc.control.base import SolverStatus
 from flatmpc.errors import ScenarioError
 from flatmpc.settings.limits import Limits
-from flatmpc.control.mpc.linearize import air_relative_reference
+from flatmpc.control.mpc.discretize import air_relative_reference
 from flatmpc.control.mpc import LinearMPC, MPCSolution, Problem, ReferenceSampler, WindEstimator, WindTiming
 from flatmpc.sim.plant import UAV3DOFPlant
 from flatmpc.planning.trajectory import Trajectory

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from flatmpc.errors import ScenarioError
-from flatmpc.control.mpc.linearize import dare_batch
+from flatmpc.control.mpc.discretize import dare_batch
 from flatmpc.control.mpc import PathMPC
 from flatmpc.control.mpc.qp import LinearMPC
 from flatmpc.sim.runner import run_case

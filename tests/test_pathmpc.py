@@ -16,7 +16,7 @@ import pytest
 
 from flatmpc.errors import ScenarioError
 from flatmpc.control.l1 import L1Guidance
-from flatmpc.control.mpc.linearize import air_relative_reference
+from flatmpc.control.mpc.discretize import air_relative_reference
 from flatmpc.sim.metrics import compute_metrics, path_distance, polyline_distance
 from flatmpc.control.modes import make_controller
 from flatmpc.control.mpc import PathMPC, PathSettings, SpeedLinearMPC, SpeedMPC

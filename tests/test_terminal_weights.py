@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from flatmpc.control.mpc import linearize
+from flatmpc.control.mpc import discretize, linearization
 from flatmpc.planning.planner import plan
 from flatmpc.control.mpc import PathMPC
 from flatmpc.formats.scenario_file import load_scenario
@@ -20,19 +20,19 @@ def test_weights_of_every_cell_match_each_cells_own_and_follow_the_wind(monkeypa
     tab = m.tables[dt]
     for j in (0, 37, tab.n_lin - 1):
         Q = m.stage_weights()[j]                     # the cell's weight (Q_frame = "path")
-        own = linearize.dare_batch(tab.A[j:j + 1], tab.B[j:j + 1], Q, np.diag(R))[0]
+        own = discretize.dare_batch(tab.A[j:j + 1], tab.B[j:j + 1], Q, np.diag(R))[0]
         np.testing.assert_allclose(m.terminal_weight(dt, j), own, rtol=1e-9)
     before = m.terminal_weight(dt, 37).copy()
     assert m.update(np.array([0.0, -5.0]))           # a new wind: tables and weights rebuilt
     after = m.terminal_weight(dt, 37)
     assert not np.allclose(after, before, rtol=1e-6)
-    own = linearize.dare_batch(tab.A[37:38], tab.B[37:38], m.stage_weights()[37], np.diag(R))[0]
+    own = discretize.dare_batch(tab.A[37:38], tab.B[37:38], m.stage_weights()[37], np.diag(R))[0]
     np.testing.assert_allclose(after, own, rtol=1e-9)
     # flying: no step solves a DARE except for a rebuild (cells change along the path)
     calls = []
     rebuilds = m.rebuilds
-    real = linearize.dare_batch
-    monkeypatch.setattr(linearize, "dare_batch", lambda *a, **k: calls.append(1) or real(*a, **k))
+    real = discretize.dare_batch
+    monkeypatch.setattr(linearization, "dare_batch", lambda *a, **k: calls.append(1) or real(*a, **k))
     x = tr.state(np.array([tr.t0]))[0]
     c.reset(tr.t0, np.array([x[0], x[1], x[2], 150.0, 25.0, 0.0]), np.array([25.0, 0.0]))
     cells = set()

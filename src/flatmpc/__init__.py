@@ -7,12 +7,13 @@ stay in their own modules (``flatmpc.sim.fixedwing``, ``flatmpc.plots``, ``flatm
 from flatmpc.control.base import Controller, SolverStatus, StepInfo
 from flatmpc.errors import (FlatMPCError, InfeasibleTrajectoryError, ResultFileError, ScenarioError,
                      SimulationError, SolverError, SweepError, TrajectoryFileError)
-from flatmpc.sim.sensors import MeasurementGuard, SensorFaults
+from flatmpc.control.guard import MeasurementGuard
+from flatmpc.sim.sensors import SensorFaults
 from flatmpc.models.flat import FlatSystem
 from flatmpc.geo import DEFAULT_ORIGIN, Origin, to_geodetic, to_local
 from flatmpc.control.l1 import L1Guidance
 from flatmpc.settings.limits import Limits
-from flatmpc.control.mpc.linearize import LinearizationTable
+from flatmpc.control.mpc.linearization import LinearizationTable
 from flatmpc.sim.metrics import Metrics, compute_metrics
 from flatmpc.formats.missions import MissionFile, read_mission_file
 from flatmpc.models.uav3dof import UAV3DOF

@@ -181,7 +181,7 @@ def run(args: argparse.Namespace) -> int:
         for line in rejection_warnings(attempts):
             print(f"flatmpc simulate: {line}", file=sys.stderr)
     if args.mode == "tracking":
-        from flatmpc.control.mpc.linearize import LinearizationTable
+        from flatmpc.control.mpc.linearization import LinearizationTable
 
         # the linearization-error bound (8.17) per Voronoi cell of the nominal table, by sampling
         c = sc.controller

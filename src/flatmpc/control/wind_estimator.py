@@ -12,7 +12,7 @@ import math
 import numpy as np
 
 from flatmpc.errors import ScenarioError
-from flatmpc.control.mpc.linearize import WIND_DIM
+from flatmpc.control.mpc.discretize import WIND_DIM
 
 __all__ = ["MIN_GUST_TIME_CONSTANT", "WindEstimator", "kalman_gust_time_constant"]
 

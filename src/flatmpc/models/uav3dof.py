@@ -122,7 +122,7 @@ def is_builtin_uav(system: object) -> bool:
 
 def closed_form_step(system: UAV3DOF, x: np.ndarray, u: np.ndarray, dt: float, method: str,
               d: np.ndarray | None, u_end: np.ndarray | None = None) -> np.ndarray:
-    """``f^d`` of (8.35) in closed form (what :func:`flatmpc.control.mpc.linearize.discretize` computes).
+    """``f^d`` of (8.35) in closed form (what :func:`flatmpc.control.mpc.discretize.discretize` computes).
 
     With the input held (``u_end`` None), ``Ψ`` grows linearly, so RK4's four stages reduce
     to Simpson's rule on the heading (identical to the generic RK4). With ``u_end`` the

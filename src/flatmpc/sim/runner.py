@@ -174,7 +174,7 @@ def join_state(scenario: Scenario, trajectory: Trajectory, t_join: float) -> tup
     """``(heading, airspeed)`` of a vehicle joining the reference at ``t_join``: those of the
     wind-aware flat maps under the scenario's wind (at the wind-feasible rate σ of the
     reference when the controllers re-time it), the airspeed within its limits."""
-    from flatmpc.control.mpc.linearize import air_relative_reference
+    from flatmpc.control.mpc.discretize import air_relative_reference
 
     tj = np.array([t_join])
     flags = trajectory.flags(tj, trajectory.system.q)
@@ -247,7 +247,7 @@ def run_case(scenario: Scenario, trajectory: Trajectory, mode: str = "tracking",
     else:
         controller = make_controller(mode, scenario, trajectory)
     # every measurement passes the guard: a NaN or out-of-range one never reaches a QP
-    from flatmpc.sim.sensors import MeasurementGuard
+    from flatmpc.control.guard import MeasurementGuard
 
     inner = controller
     controller = MeasurementGuard(controller, scenario.limits)

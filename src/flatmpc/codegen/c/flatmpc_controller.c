@@ -12,7 +12,7 @@
  *   sampler         flatmpc.control.mpc.reference   flags on a uniform grid, the wind-aware flat
  *                                           maps (8.36)-(8.37) with z' - w
  *   timing          flatmpc.control.mpc.reference   the wind-feasible timing sigma(tau)
- *   tables          flatmpc.control.mpc.linearize       linearization points (8.7)-(8.14), RK4
+ *   tables          flatmpc.control.mpc.linearization  linearization points (8.7)-(8.14), RK4
  *                                           Jacobians, Voronoi features (8.15)-(8.16),
  *                                           Riccati terminal cost
  *   estimator       flatmpc.control.wind_estimator  mean wind and current wind (alpha-beta)
@@ -300,7 +300,7 @@ static void chain(double fx[3][3], double fu[3][2], double a, double Jx[3][3], d
     }
 }
 
-/* the RK4 Jacobians of f^d (flatmpc.control.mpc.linearize.discrete_jacobians) */
+/* the RK4 Jacobians of f^d (flatmpc.control.mpc.discretize.discrete_jacobians) */
 static void rk4_jacobians(const double x[3], const double u[2], const double d[2], double h,
                           double A[3][3], double B[3][2]) {
     double k1[3], k2[3], k3[3], x2[3], x3[3], x4[3];
@@ -376,7 +376,7 @@ static void mm3(double A[3][3], double B[3][3], double C[3][3]) {
         }
 }
 
-/* the stabilising DARE solution by the doubling algorithm (flatmpc.control.mpc.linearize.dare_batch);
+/* the stabilising DARE solution by the doubling algorithm (flatmpc.control.mpc.discretize.dare_batch);
  * returns 0, or -1 without convergence */
 static int dare(double A[3][3], double B[3][2], double Q[3][3], double X[3][3]) {
     double Ak[3][3], Gk[3][3], Hk[3][3], W[3][3], WA[3][3], WG[3][3], At[3][3], T[3][3], T2[3][3];

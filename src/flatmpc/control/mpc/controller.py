@@ -31,7 +31,7 @@ import numpy as np
 from flatmpc.control.base import Controller, StepInfo
 from flatmpc.errors import ScenarioError
 from flatmpc.settings.limits import Limits
-from flatmpc.control.mpc.linearize import WIND_DIM
+from flatmpc.control.mpc.discretize import WIND_DIM
 from flatmpc.settings.controller import ControllerSettings
 from flatmpc.planning.trajectory import Trajectory
 from flatmpc.settings.wind import Wind

@@ -26,7 +26,8 @@ import numpy as np
 
 from flatmpc.errors import ScenarioError
 from flatmpc.settings.limits import Limits
-from flatmpc.control.mpc.linearize import WIND_DIM, LinearizationTable, discretize
+from flatmpc.control.mpc.discretize import WIND_DIM, discretize
+from flatmpc.control.mpc.linearization import LinearizationTable
 from flatmpc.models.uav3dof import closed_form_step, is_builtin_uav
 from flatmpc.settings.controller import ControllerSettings
 from flatmpc.planning.trajectory import Trajectory
@@ -228,7 +229,7 @@ class Models:
 
     def _warm_terminal(self) -> None:
         """The Riccati terminal weights of every cell of the last stage's table, at once
-        (:meth:`~flatmpc.control.mpc.linearize.LinearizationTable.terminal_costs`), at construction
+        (:meth:`~flatmpc.control.mpc.linearization.LinearizationTable.terminal_costs`), at construction
         and after each rebuild: 100 cells take about 1.8 ms together, one cell alone
         0.34–0.44 ms, which every step that changed cells paid before (those steps set
         the 6-DOF campaign's p99 step). The table keeps them until its next rebuild."""

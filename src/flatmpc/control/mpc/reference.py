@@ -12,7 +12,7 @@ import numpy as np
 
 from flatmpc.errors import ScenarioError
 from flatmpc.settings.limits import Limits
-from flatmpc.control.mpc.linearize import WIND_DIM, air_relative_reference
+from flatmpc.control.mpc.discretize import WIND_DIM, air_relative_reference
 from flatmpc.models.uav3dof import is_builtin_uav, wind_flat_maps
 from flatmpc.settings.controller import ControllerSettings
 from flatmpc.planning.trajectory import Trajectory
@@ -27,7 +27,7 @@ class ReferenceSampler:
     horizon that runs over the end still sees a flyable reference), before ``t0`` it is
     held at the start. :meth:`reference` interpolates the flags linearly (error
     ``≈ h² |z⁽³⁾| / 8``) and applies the wind-aware flat maps
-    (:func:`~flatmpc.control.mpc.linearize.air_relative_reference`).
+    (:func:`~flatmpc.control.mpc.discretize.air_relative_reference`).
 
     Parameters
     ----------
