@@ -1,12 +1,16 @@
 """Shared test fixtures.
 
 BLAS is limited to one thread for the whole session: the project's matrices are small,
-and threaded BLAS on a 2-core CI machine only adds contention.
+and threaded BLAS on a 2-core CI machine only adds contention. Figures are drawn with
+Matplotlib's file backend (the library chooses none; the tests run without a screen).
 """
 
 from __future__ import annotations
 
 import collections
+import os
+
+os.environ.setdefault("MPLBACKEND", "Agg")
 
 import pytest
 from threadpoolctl import threadpool_limits

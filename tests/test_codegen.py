@@ -22,6 +22,7 @@ from flatmpc.planning.planner import plan
 from flatmpc.sim.runner import run_case
 from flatmpc.formats.scenario_file import load_scenario
 from flatmpc.settings.wind import parse_wind
+from tests._model import on_3dof
 
 MISSING = toolchain()
 needs_cc = pytest.mark.skipif(MISSING is not None, reason=f"no C toolchain: {MISSING}")
@@ -250,10 +251,10 @@ def test_osqp_settings_reach_osqp_and_the_export(case, tmp_path):
     from flatmpc.control.mpc import PathMPC
 
     sc, tr = case
-    st = PathMPC(tr, sc.limits, sc.controller).mpc._settings
+    st = PathMPC(tr, sc.limits, on_3dof(sc.controller)).mpc._settings
     assert (st["check_termination"], st["max_iter"]) == (10, 150)
     c1 = dataclasses.replace(sc.controller, osqp_check_termination=1, osqp_max_iter=80)
-    st = PathMPC(tr, sc.limits, c1).mpc._settings
+    st = PathMPC(tr, sc.limits, on_3dof(c1)).mpc._settings
     assert (st["check_termination"], st["max_iter"]) == (1, 80)
     proj = generate(sc.with_(controller=c1), tr, "path", tmp_path / "p")
     assert proj.manifest["osqp_check_termination"] == 1
@@ -264,10 +265,10 @@ def test_osqp_settings_reach_osqp_and_the_export(case, tmp_path):
 
 def test_manifest_mismatches_name_what_differs_from_the_flight(case):
     from flatmpc.codegen import manifest_mismatches
-    from flatmpc.sim.runner import identified
+    from flatmpc.control.identify import identify
 
     sc, tr = case
-    ident = identified(sc, tr).controller
+    ident = identify(sc, tr).controller
     made = {"turn_gain": ident.turn_gain, "response_delay_s": ident.response_delay_s,
             "gust_lag_s": ident.gust_lag_s, "gust_filter_s": ident.gust_filter_s}
     assert made["turn_gain"] == 1.0 and made["gust_lag_s"] == 0.0   # the 3-DOF plant's

@@ -29,6 +29,7 @@ from flatmpc.sim.plant import UAV3DOFPlant
 from flatmpc.settings.scenario import Mission
 from flatmpc.formats.scenario_file import load_scenario
 from flatmpc.sim.loop import SimResult, simulate
+from tests._model import on_3dof
 
 from .conftest import FUZZ_COUNTS
 
@@ -146,7 +147,7 @@ def test_speed_searches_survive_failed_solves(case, tmp_path, monkeypatch, searc
     from flatmpc.control.mpc import LinearMPC, PathSettings, SpeedMPC
 
     sc, traj = case
-    ctrl = SpeedMPC(traj, sc.limits, sc.controller, path=PathSettings(alpha_search=search))
+    ctrl = SpeedMPC(traj, sc.limits, on_3dof(sc.controller), path=PathSettings(alpha_search=search))
     real = LinearMPC._osqp_solve
     calls = {"n": 0, "failed": 0}
 
@@ -253,8 +254,9 @@ class StallingPlant(UAV3DOFPlant):
 
 def test_envelope_exit_stops_the_run_and_keeps_the_data(case, tmp_path):
     sc, traj = case
-    ctrl = make_controller("tracking", sc, traj)
-    res = _fly(traj, ctrl, StallingPlant(airspeed=(18.0, 25.0), bank=0.43), sc, tmp_path, "stall")
+    plant = StallingPlant(airspeed=(18.0, 25.0), bank=0.43)
+    ctrl = make_controller("tracking", sc, traj, plant=plant)
+    res = _fly(traj, ctrl, plant, sc, tmp_path, "stall")
     FUZZ_COUNTS[FAULTS] += 1
     assert res.end.startswith("stall: airspeed") and not res.ok
     assert res.t[-1] == pytest.approx(StallingPlant.t_stall - sc.controller.Te, abs=1e-9)

@@ -538,18 +538,18 @@ def test_gust_filter_auto_is_resolved_from_the_position_noise(paper_scenario, pa
     a number is kept, and anything else is named."""
     import dataclasses as dc
 
-    from flatmpc.sim.runner import identified
+    from flatmpc.control.identify import identify
     from flatmpc.control.wind_estimator import MIN_GUST_TIME_CONSTANT
 
     assert paper_scenario.controller.gust_filter_s == "auto"
-    sc = identified(paper_scenario, paper_trajectory)
+    sc = identify(paper_scenario, paper_trajectory)
     assert sc.controller.gust_filter_s == MIN_GUST_TIME_CONSTANT
     noisy = paper_scenario.with_(simulation=dc.replace(
         paper_scenario.simulation, noise_std=(0.05, 0.05, 1e-3, 0.05, 0.02, 5e-4)))
-    g = identified(noisy, paper_trajectory).controller.gust_filter_s
+    g = identify(noisy, paper_trajectory).controller.gust_filter_s
     assert 0.09 < g < 0.11
     fixed = dc.replace(paper_scenario.controller, gust_filter_s=0.2)
-    assert identified(paper_scenario.with_(controller=fixed),
+    assert identify(paper_scenario.with_(controller=fixed),
                       paper_trajectory).controller.gust_filter_s == 0.2
     for bad in ("fast", 0.0, -1.0):
         with pytest.raises(ScenarioError, match="controller.gust_filter_s"):

@@ -17,6 +17,7 @@ from flatmpc.control.mpc.qp import LinearMPC
 from flatmpc.sim.runner import run_case
 from flatmpc.settings.controller import ControllerSettings
 from flatmpc.settings.wind import parse_wind
+from tests._model import on_3dof
 
 
 def _rot(theta: float) -> np.ndarray:
@@ -62,7 +63,7 @@ def test_a_rotated_weight_gives_the_rotated_plan():
 def test_the_weight_of_every_cell_is_along_and_across_its_ground_track(paper_scenario,
                                                                        paper_trajectory):
     s = dataclasses.replace(paper_scenario.controller, Q=(10.0, 300.0, 0.1), Q_frame="path")
-    c = PathMPC(paper_trajectory, paper_scenario.limits, s)
+    c = PathMPC(paper_trajectory, paper_scenario.limits, on_3dof(s))
     m = c.models
     w = np.array([3.0, -4.0])
     assert m.update(w)

@@ -24,6 +24,7 @@ from flatmpc.sim.plant import UAV3DOFPlant
 from flatmpc.sim.loop import simulate
 from flatmpc.control.mpc.varsampling import alpha_linearization
 from flatmpc.settings.wind import parse_wind
+from tests._model import on_3dof
 
 SHORT_S = 40.0          # s of the paper reference flown by the closed-loop tests (to past WP1)
 TOL_U = 1e-4            # agreement of commands that solve the same QP (OSQP eps 1e-5)
@@ -103,14 +104,14 @@ def test_modes_are_registered(paper_scenario, paper_trajectory):
 def test_speed_linear_needs_a_positive_alpha_weight(paper_scenario, paper_trajectory):
     sc = _scenario(paper_scenario, alpha_weight=0.0)
     with pytest.raises(ScenarioError, match="controller.alpha_weight"):
-        SpeedLinearMPC(paper_trajectory, sc.limits, sc.controller)
+        SpeedLinearMPC(paper_trajectory, sc.limits, on_3dof(sc.controller))
 
 
 # --------------------------------------------------------------------------- equivalences
 @pytest.mark.parametrize("affine", ["reference", "cell"])
 def test_alpha_fixed_at_one_reproduces_the_path_mode(paper_scenario, paper_trajectory, affine):
     sc = _scenario(paper_scenario, "5@90", alpha_bounds=(1.0, 1.0), affine=affine)
-    runs = {cls.name: fly(cls(paper_trajectory, sc.limits, sc.controller), sc, paper_trajectory,
+    runs = {cls.name: fly(cls(paper_trajectory, sc.limits, on_3dof(sc.controller)), sc, paper_trajectory,
                           t_end=8.0)[0]
             for cls in (PathMPC, SpeedMPC, SpeedLinearMPC)}
     ref = runs["path"]
@@ -125,7 +126,7 @@ def test_alpha_fixed_at_one_reproduces_the_path_mode(paper_scenario, paper_traje
 
 def test_virtual_time_is_monotone_bounded_and_recorded(paper_scenario, paper_trajectory):
     sc = _scenario(paper_scenario, "5@90")
-    ctrl = PathMPC(paper_trajectory, sc.limits, sc.controller)
+    ctrl = PathMPC(paper_trajectory, sc.limits, on_3dof(sc.controller))
     res, m = fly(ctrl, sc, paper_trajectory, t_end=10.0)
     dtau = np.diff(res.tau)
     assert dtau.min() >= 0.0
@@ -141,7 +142,7 @@ def test_virtual_time_is_monotone_bounded_and_recorded(paper_scenario, paper_tra
 
 def test_threshold_policy_retimes_only_when_far(paper_scenario, paper_trajectory):
     sc = _scenario(paper_scenario, "5@90", retime_threshold=0.3)
-    res, m = fly(PathMPC(paper_trajectory, sc.limits, sc.controller), sc, paper_trajectory,
+    res, m = fly(PathMPC(paper_trajectory, sc.limits, on_3dof(sc.controller)), sc, paper_trajectory,
                  t_end=10.0)
     retimed = np.isfinite(res.tau_c)
     assert 0 < retimed[1:].sum() < res.steps - 1             # some steps did, some did not
@@ -153,7 +154,7 @@ def test_threshold_policy_retimes_only_when_far(paper_scenario, paper_trajectory
 @pytest.mark.parametrize("cls", [PathMPC, SpeedLinearMPC])
 def test_time_varying_cells_and_cell_affine_terms(paper_scenario, paper_trajectory, cls):
     sc = _scenario(paper_scenario, "5@90", model="time-varying", affine="cell")
-    _, m = fly(cls(paper_trajectory, sc.limits, sc.controller), sc, paper_trajectory,
+    _, m = fly(cls(paper_trajectory, sc.limits, on_3dof(sc.controller)), sc, paper_trajectory,
                  t_end=6.0)
     assert m.solver_failures == 0 and m.path_error_max_m < 1.0
     assert m.input_violation_max == 0.0 and m.rate_violation_max == 0.0
@@ -162,7 +163,7 @@ def test_time_varying_cells_and_cell_affine_terms(paper_scenario, paper_trajecto
 # --------------------------------------------------------------------------- the α models
 def test_speed_linear_alpha_column_is_the_taylor_b2_of_the_cell(paper_scenario, paper_trajectory):
     sc = _scenario(paper_scenario, "5@90")
-    ctrl = SpeedLinearMPC(paper_trajectory, sc.limits, sc.controller)
+    ctrl = SpeedLinearMPC(paper_trajectory, sc.limits, on_3dof(sc.controller))
     fly(ctrl, sc, paper_trajectory, t_end=1.0)
     st = ctrl.horizon(ctrl.N)
     tab = ctrl.models.table
@@ -182,7 +183,7 @@ def test_speed_linear_alpha_column_is_the_taylor_b2_of_the_cell(paper_scenario, 
 
 def test_speed_search_finds_the_minimum_of_the_cost(paper_scenario, paper_trajectory):
     sc = _scenario(paper_scenario, "8@225")
-    ctrl = SpeedMPC(paper_trajectory, sc.limits, sc.controller,
+    ctrl = SpeedMPC(paper_trajectory, sc.limits, on_3dof(sc.controller),
                     path=PathSettings(alpha_search="probes"))
     res, _ = fly(ctrl, sc, paper_trajectory, t_end=12.0)
     a_star, j_star = float(res.alpha[-1]), ctrl.strategy.cost
@@ -208,7 +209,7 @@ def test_speed_gradient_is_the_derivative_of_the_optimal_cost(paper_scenario, pa
     J*(α ± δ) from two more solves. A forward difference of the rate terms, whose weights
     are large, was off by a factor 2 here (and had the wrong sign after 20 s)."""
     sc = _scenario(paper_scenario, "8@225", affine=affine)
-    ctrl = SpeedMPC(paper_trajectory, sc.limits, sc.controller, osqp_settings=_TIGHT,
+    ctrl = SpeedMPC(paper_trajectory, sc.limits, on_3dof(sc.controller), osqp_settings=_TIGHT,
                     path=PathSettings(alpha_search="gradient"))
     res, _ = fly(ctrl, sc, paper_trajectory, t_end=12.0)
     st = ctrl.strategy
@@ -228,7 +229,7 @@ def test_speed_gradient_search_sits_at_the_minimum_of_the_cost(paper_scenario, p
     is longer than ``alpha_deadband``: after 12 s under 8 m/s the least cost of a fine
     grid around the applied α is within the dead band (and the grid's step) of it."""
     sc = _scenario(paper_scenario, "8@225")
-    ctrl = SpeedMPC(paper_trajectory, sc.limits, sc.controller,
+    ctrl = SpeedMPC(paper_trajectory, sc.limits, on_3dof(sc.controller),
                     path=PathSettings(alpha_search="gradient", alpha_deadband=tol))
     res, m = fly(ctrl, sc, paper_trajectory, t_end=12.0)
     st = ctrl.strategy
@@ -252,7 +253,7 @@ def test_adaptive_horizon_keeps_the_span(paper_scenario, paper_trajectory, cls, 
 
 def _horizons(cls, sc, traj):
     """Horizon of the first four steps from the reference start (no wind)."""
-    ctrl = cls(traj, sc.limits, sc.controller)
+    ctrl = cls(traj, sc.limits, on_3dof(sc.controller))
     plant = _plant(sc)
     x0, u0 = traj.state_input(traj.t0)
     plant.reset(np.array([x0[0, 0], x0[0, 1], traj.altitude]), x0[0, 2], u0[0, 0])
@@ -275,7 +276,7 @@ def test_adaptive_horizon_is_off_by_default_and_for_path(paper_scenario, paper_t
 def test_far_start_joins_at_the_closest_point_and_caps_the_error(paper_scenario,
                                                                   paper_trajectory):
     sc = _scenario(paper_scenario, "5@90")
-    ctrl = PathMPC(paper_trajectory, sc.limits, sc.controller)
+    ctrl = PathMPC(paper_trajectory, sc.limits, on_3dof(sc.controller))
     res, _ = fly(ctrl, sc, paper_trajectory, t_end=20.0, start=FAR_START)
     # the first search is global: the closest point of the whole reference
     ts = np.linspace(paper_trajectory.t0, paper_trajectory.tf, 200_001)
@@ -370,7 +371,7 @@ def test_osqp_max_iter_bounds_every_qp_and_names_its_field(paper_scenario, paper
     runs = {}
     for limit in (150, 1):
         sc = _scenario(paper_scenario, "5@90", osqp_max_iter=limit)
-        ctrl = PathMPC(paper_trajectory, sc.limits, sc.controller)
+        ctrl = PathMPC(paper_trajectory, sc.limits, on_3dof(sc.controller))
         res, m = fly(ctrl, sc, paper_trajectory, t_end=3.0)
         assert all(h.mpc._settings["max_iter"] == limit for h in ctrl.horizons.values())
         assert np.isfinite(res.u).all() and m.input_violation_max == 0.0

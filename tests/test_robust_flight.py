@@ -151,11 +151,11 @@ def test_6dof_turn_gain_is_identified_and_shrinks_the_calm_floor(paper_scenario,
     """The Aerosonde under its autopilot turns at 0.94 of the coordinated-turn rate; the
     runner identifies it (1 for the 3-DOF plant) and the bank map removes the standing
     turn error: calm 6-DOF path error 0.63 m rms with k = 1, 0.24 m with k identified."""
-    from flatmpc.sim.runner import identified
+    from flatmpc.control.identify import identify
 
     sc = _with_sim(paper_scenario, plant="6dof", wind="0@0", gusts="none")
-    k6 = identified(sc, paper_trajectory).controller.turn_gain
-    k3 = identified(_with_sim(paper_scenario, plant="3dof"), paper_trajectory).controller.turn_gain
+    k6 = identify(sc, paper_trajectory).controller.turn_gain
+    k3 = identify(_with_sim(paper_scenario, plant="3dof"), paper_trajectory).controller.turn_gain
     assert 0.9 < k6 < 0.97 and k3 == 1.0
     _, m = run_case(sc, paper_trajectory, "path")
     _, m1 = run_case(_with_controller(sc, turn_gain=1.0), paper_trajectory, "path")
@@ -171,11 +171,11 @@ def test_response_delay_is_identified_and_led(paper_scenario, paper_trajectory):
     rms without the lead, 0.064 m with it. In moderate turbulence (4 m/s from the
     north-east, seed 0) with the default lead (turn delay and gust lag) ``path`` stays
     under half of L1's error."""
-    from flatmpc.sim.runner import identified
+    from flatmpc.control.identify import identify
 
     sc = _with_sim(paper_scenario, plant="6dof")
-    d6 = identified(sc, paper_trajectory).controller.response_delay_s
-    d3 = identified(_with_sim(paper_scenario, plant="3dof"), paper_trajectory).controller
+    d6 = identify(sc, paper_trajectory).controller.response_delay_s
+    d3 = identify(_with_sim(paper_scenario, plant="3dof"), paper_trajectory).controller
     assert d6 == pytest.approx(0.2) and d3.response_delay_s == 0.0
     turn_only = _with_controller(sc, gust_lag_s=0.0)
     _, m = run_case(turn_only, paper_trajectory, "path")
@@ -210,7 +210,7 @@ def test_gust_lag_is_identified_on_the_plant():
     answers 0.3 s late (at 23 m/s: 0.31 s); the 3-DOF plant's drift is the model's (0).
     The plant is left in calm air."""
     from flatmpc.sim.fixedwing import FixedWingPlant
-    from flatmpc.control.mpc.turn_gain import identify_gust_lag
+    from flatmpc.control.identify import identify_gust_lag
     from flatmpc.sim.plant import UAV3DOFPlant
 
     p3 = UAV3DOFPlant(wind=Wind(2.0, 1.0))
@@ -226,10 +226,10 @@ def test_gust_lag_is_led_in_moderate_turbulence(paper_scenario, paper_trajectory
     """The calm-air moderate-turbulence flight (6-DOF, seed 1) that held ``path``'s p95
     above L1's in the campaign: 6.12 m rms with the lead of the turn delay alone (0.2 s),
     3.01 m with the gust lag added (0.5 s); L1 flies 3.76 m (measured 2026-12-19)."""
-    from flatmpc.sim.runner import identified
+    from flatmpc.control.identify import identify
 
     sc = _with_sim(paper_scenario, plant="6dof", gusts="moderate", seed=1)
-    assert identified(sc, paper_trajectory).controller.gust_lag_s == pytest.approx(0.3)
+    assert identify(sc, paper_trajectory).controller.gust_lag_s == pytest.approx(0.3)
     m = _path_beats_l1(sc, paper_trajectory, 0.9)
     _, m0 = run_case(_with_controller(sc, gust_lag_s=0.0), paper_trajectory, "path")
     _assert_rms_below(m, 0.6, m0)
@@ -239,10 +239,10 @@ def test_measurement_delay_is_part_of_the_identified_lead(paper_scenario, paper_
     """A measurement ``delay_steps`` control periods old is led as well: on the 3-DOF plant
     (no turn delay) with a 3-step delay the lead is 0.03 s, and the ``path`` flight's
     error falls from 0.0194 to 0.0086 m rms (measured 2026-12-19)."""
-    from flatmpc.sim.runner import identified
+    from flatmpc.control.identify import identify
 
     sc = _with_sim(paper_scenario, delay_steps=3)
-    assert identified(sc, paper_trajectory).controller.response_delay_s == pytest.approx(0.03)
+    assert identify(sc, paper_trajectory).controller.response_delay_s == pytest.approx(0.03)
     _, m = run_case(sc, paper_trajectory, "path")
     _, m0 = run_case(_with_controller(sc, response_delay_s=0.0), paper_trajectory, "path")
     assert m.completed and m0.completed

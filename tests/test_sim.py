@@ -17,6 +17,7 @@ from flatmpc.settings.controller import ControllerSettings
 from flatmpc.sim.loop import SimResult, simulate
 from flatmpc.planning.trajectory import Trajectory
 from flatmpc.settings.wind import Wind
+from tests._model import on_3dof
 
 LIMITS = Limits()
 #: The chapter's literal problem (8.18)–(8.19): Np = 7 at Te, no terminal cost, no wind model.
@@ -40,7 +41,7 @@ def plant(wind: Wind = Wind()) -> UAV3DOFPlant:
 
 
 def fly(traj, settings=None, wind=Wind(), known=False, **kw):
-    ctrl = TrackingMPC(traj, LIMITS, settings or ControllerSettings(), wind=wind if known else None)
+    ctrl = TrackingMPC(traj, LIMITS, on_3dof(settings), wind=wind if known else None)
     res = simulate(traj, ctrl, plant(wind), (settings or ControllerSettings()).Te, **kw)
     return res, compute_metrics(res, traj, LIMITS), ctrl
 
@@ -139,7 +140,7 @@ class StallingPlant(UAV3DOFPlant):
 
 
 def test_a_plant_leaving_its_envelope_stops_the_run_and_keeps_the_data(short_ref):
-    ctrl = TrackingMPC(short_ref, LIMITS)
+    ctrl = TrackingMPC(short_ref, LIMITS, on_3dof())
     res = simulate(short_ref, ctrl, StallingPlant(250), 0.01)
     assert res.end == "stall: airspeed 9.0 m/s" and not res.ok
     assert res.steps == 250
@@ -157,7 +158,7 @@ def test_runs_are_deterministic_and_stop_at_t_end(short_ref):
 
 
 def test_bad_simulation_arguments(short_ref):
-    ctrl = TrackingMPC(short_ref, LIMITS)
+    ctrl = TrackingMPC(short_ref, LIMITS, on_3dof())
     with pytest.raises(ScenarioError, match="Te"):
         simulate(short_ref, ctrl, plant(), 0.0)
     with pytest.raises(ScenarioError, match="t_end"):

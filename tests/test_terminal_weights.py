@@ -9,12 +9,13 @@ from flatmpc.control.mpc import discretize, linearization
 from flatmpc.planning.planner import plan
 from flatmpc.control.mpc import PathMPC
 from flatmpc.formats.scenario_file import load_scenario
+from tests._model import on_3dof
 
 
 def test_weights_of_every_cell_match_each_cells_own_and_follow_the_wind(monkeypatch):
     sc = load_scenario("paper")
     tr = plan(sc.mission, sc.limits, sc.planner).trajectory
-    c = PathMPC(tr, sc.limits, sc.controller)
+    c = PathMPC(tr, sc.limits, on_3dof(sc.controller))
     m, R = c.models, c.problem.R
     dt = float(c.problem.h_nominal[-1])
     tab = m.tables[dt]

@@ -94,6 +94,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the process exit status."""
     parser = _parser()
     args = parser.parse_args(join_negative_values(sys.argv[1:] if argv is None else argv))
+    if "matplotlib" not in sys.modules:
+        # the command line writes its figures to files: Matplotlib's file backend (the
+        # library itself leaves the backend to its caller)
+        os.environ["MPLBACKEND"] = "Agg"
     try:
         # flatmpc's matrices are small: multi-threaded BLAS only adds contention there
         # (measured 10-100x slower planning on a busy 2-core machine)

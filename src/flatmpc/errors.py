@@ -10,6 +10,8 @@ from __future__ import annotations
 
 __all__ = [
     "CodegenError",
+    "FlatMPCWarning",
+    "IdentificationWarning",
     "FlatMPCError",
     "ScenarioError",
     "SweepError",
@@ -105,3 +107,13 @@ class SimulationError(FlatMPCError, RuntimeError):
 class CodegenError(FlatMPCError, RuntimeError):
     """The C export cannot be built or loaded (no CMake or compiler, a failed build, a
     project without its library, a project generated for another reference)."""
+
+
+class FlatMPCWarning(UserWarning):
+    """Base class of the warnings flatmpc issues."""
+
+
+class IdentificationWarning(FlatMPCWarning):
+    """A controller flies without what identification would have told it of the vehicle
+    (settings left ``"identify"`` with no plant identified), or flies another vehicle than
+    the one it was identified on."""

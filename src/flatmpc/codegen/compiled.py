@@ -36,13 +36,13 @@ _IDENTIFIED = (("turn_gain", "turn gain", "plant"),
 
 
 def manifest_mismatches(manifest: dict[str, Any], scenario: Any, trajectory: Trajectory,
-                        project: str | Path = "the project") -> list[str]:
+                        project: str | Path = "the project", plant: Any = None) -> list[str]:
     """How a compiled project's identified settings differ from a flight's.
 
     A project carries the turn gain, response delay, gust lag and gust filter identified
     for the plant and sensors it was generated for (``flatmpc codegen --plant``); this
-    compares them with those :func:`flatmpc.sim.runner.identified` finds for ``scenario``'s
-    plant and sensors (e.g. a project made for the 3-DOF plant flown on the 6-DOF one).
+    compares them with those :func:`flatmpc.control.identify.identify` finds for ``plant``
+    (default ``scenario``'s plant) and the scenario's sensors (e.g. a project made for the 3-DOF plant flown on the 6-DOF one).
 
     Parameters
     ----------
@@ -54,15 +54,18 @@ def manifest_mismatches(manifest: dict[str, Any], scenario: Any, trajectory: Tra
         The flight's reference.
     project : str or Path
         The project's name in the messages.
+    plant : Plant, optional
+        The vehicle of the flight; default the scenario's own.
 
     Returns
     -------
     list of str
         One sentence per setting that differs by more than 1e-9; empty when they agree.
     """
-    from flatmpc.sim.runner import identified
+    from flatmpc.control.identify import identify
+    from flatmpc.sim.runner import make_plant
 
-    ident = identified(scenario, trajectory).controller
+    ident = identify(scenario, trajectory, make_plant(scenario) if plant is None else plant).controller
     out = []
     for key, name, of in _IDENTIFIED:
         v, made = getattr(ident, key), manifest.get(key)

@@ -39,13 +39,16 @@ import shutil
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from flatmpc.errors import ScenarioError
 from flatmpc.settings.scenario import Scenario
 from flatmpc.planning.trajectory import Trajectory
+
+if TYPE_CHECKING:
+    from flatmpc.sim.plant import Plant
 
 __all__ = ["EXPORTABLE_MODES", "GeneratedProject", "generate", "trajectory_digest"]
 
@@ -131,7 +134,7 @@ def _c_array(name: str, ctype: str, values: Any) -> str:
 
 
 def generate(scenario: Scenario, trajectory: Trajectory, mode: str, out: str | Path,
-             *, force: bool = False) -> GeneratedProject:
+             *, force: bool = False, plant: Plant | None = None) -> GeneratedProject:
     """Write the C project of the scenario's ``mode`` controller to ``out``.
 
     Parameters
@@ -139,7 +142,8 @@ def generate(scenario: Scenario, trajectory: Trajectory, mode: str, out: str | P
     scenario : Scenario
         Limits, controller settings and (for the benchmark's flight) the simulation's wind.
         The controller's ``"identify"`` and ``"auto"`` settings (turn gain, response
-        delay, gust lag, gust filter) are resolved first (:func:`~flatmpc.sim.runner.identified`).
+        delay, gust lag, gust filter) are resolved first, on ``plant``
+        (:func:`~flatmpc.control.identify.identify`).
     trajectory : Trajectory
         The planned reference (3-DOF UAV flat system).
     mode : {"tracking", "path", "speed-linear"}
@@ -147,6 +151,9 @@ def generate(scenario: Scenario, trajectory: Trajectory, mode: str, out: str | P
         The project's directory (created; an existing non-empty directory needs ``force``).
     force : bool
         Overwrite an existing project.
+    plant : Plant, optional
+        The vehicle the exported controller is identified on; default the scenario's
+        own (:func:`~flatmpc.sim.runner.make_plant`).
 
     Returns
     -------
@@ -159,12 +166,13 @@ def generate(scenario: Scenario, trajectory: Trajectory, mode: str, out: str | P
     """
     from flatmpc import __version__
     from flatmpc.control.modes import make_controller
-    from flatmpc.sim.runner import identified, join_state
+    from flatmpc.control.identify import identify
+    from flatmpc.sim.runner import join_state, make_plant
 
     out = Path(out)
     if out.exists() and any(out.iterdir()) and not force:
         raise ScenarioError(f"--out: {str(out)!r} exists and is not empty (use --force to overwrite)")
-    scenario = identified(scenario, trajectory)
+    scenario = identify(scenario, trajectory, make_plant(scenario) if plant is None else plant)
     _check_supported(scenario, mode)
     ctrl: Any = make_controller(mode, scenario, trajectory)
     prob, models, mpc = ctrl.problem, ctrl.models, ctrl.mpc

@@ -41,7 +41,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from flatmpc.codegen import build, generate
-    from flatmpc.planning.planner import plan
+    from flatmpc.planning.planner import plan_scenario
     from flatmpc.formats.scenario_file import load_scenario
     from flatmpc.commands import print_warnings
     from flatmpc.commands.simulate import _override
@@ -61,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
             raise ScenarioError(str(e).replace("controller.osqp_check_termination",
                                                "--check-termination")) from None
     print_warnings("codegen", sc)
-    traj = plan(sc.mission, sc.limits, sc.planner).trajectory.with_origin(sc.origin)
+    traj = plan_scenario(sc)
     proj = generate(sc, traj, args.mode, args.out, force=args.force)
     built = None
     if args.build:

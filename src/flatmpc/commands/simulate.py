@@ -138,7 +138,7 @@ def _override(sc: Any, args: argparse.Namespace) -> Any:
 
 def run(args: argparse.Namespace) -> int:
     from flatmpc.control.modes import MODES
-    from flatmpc.planning.planner import plan
+    from flatmpc.planning.planner import plan_scenario
     from flatmpc.formats.scenario_file import load_scenario
 
     from flatmpc.commands import print_warnings
@@ -162,7 +162,7 @@ def run(args: argparse.Namespace) -> int:
 
         make_controller(args.mode, sc, None)  # type: ignore[arg-type]  # raises "not available yet"
     start, heading = parse_start(args.start) if args.start is not None else (None, None)
-    traj = plan(sc.mission, sc.limits, sc.planner).trajectory.with_origin(sc.origin)
+    traj = plan_scenario(sc)
     if args.controller is not None:
         from flatmpc.codegen.compiled import manifest_mismatches
 

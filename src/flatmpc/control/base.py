@@ -85,6 +85,9 @@ class Controller(ABC):
     wind_estimate: np.ndarray | None = None
     #: Whether the controller switches references during a flight.
     replans: bool = False
+    #: The vehicle its settings were identified on (:func:`flatmpc.control.modes.plant_label`),
+    #: ``None`` where nothing was identified.
+    identified_on: str | None = None
 
     def carry_wind(self, estimate: np.ndarray) -> None:
         """Continue from a wind estimate (a controller taking over mid-flight); call after

@@ -108,6 +108,7 @@ class MeasurementGuard(Controller):
     reference_index = _forwarded("reference_index", "Index of the reference flown at the last step.")
     time_offset = _forwarded("time_offset", "Absolute time of the current reference's start [s].")
     switches = _forwarded("switches", "The replanning controller's switches.")
+    identified_on = _forwarded("identified_on", "The vehicle the wrapped controller was identified on.")
 
     @property
     def controller(self) -> Controller:

@@ -728,5 +728,14 @@ def plan_trajectory(mission: Mission, limits: Limits = Limits(),
 
 
 def plan_scenario(scenario: Scenario) -> Trajectory:
-    """Plan the reference of a :class:`~flatmpc.settings.scenario.Scenario`."""
-    return plan(scenario.mission, scenario.limits, scenario.planner).trajectory
+    """Plan the reference of a :class:`~flatmpc.settings.scenario.Scenario`: its mission
+    under its limits and planner settings, carrying the scenario's geodetic ``origin``
+    (``None`` where the scenario has none).
+
+    Raises
+    ------
+    InfeasibleTrajectoryError
+        If no trajectory meets the limits (:func:`plan` says which, where, by how much).
+    """
+    return plan(scenario.mission, scenario.limits, scenario.planner).trajectory.with_origin(
+        scenario.origin)

@@ -15,7 +15,8 @@ from flatmpc.settings.limits import Limits
 from flatmpc.sim.metrics import path_distance
 from flatmpc.sim.loop import SimResult
 from flatmpc.planning.trajectory import Trajectory
-from flatmpc.plots.style import LIMIT_STYLE, plt, save_figure
+from flatmpc.plots.style import LIMIT_STYLE, finish, new_figure
+from matplotlib.figure import Figure
 
 __all__ = ["plot_errors_inputs", "plot_flight_3d", "plot_flights_3d", "plot_altitude"]
 
@@ -54,11 +55,11 @@ def _draw_3d(ax, result: SimResult, traj: Trajectory, title: str, colour: str) -
     ax.legend(loc="upper left", fontsize=8)
 
 
-def plot_flight_3d(result: SimResult, traj: Trajectory, path: str | Path,
-                   title: str = "Flight") -> Path:
+def plot_flight_3d(result: SimResult, traj: Trajectory, path: str | Path | None = None,
+                   title: str = "Flight", *, fig: Figure | None = None) -> Figure:
     """Fig. 8.8: the flown path in 3-D with its ground projection, the reference and the
     waypoints, next to a top view with the path error."""
-    fig = plt.figure(figsize=(13, 5.6))
+    fig = new_figure(fig, figsize=(13, 5.6))
     ax = fig.add_subplot(1, 2, 1, projection="3d")
     _draw_3d(ax, result, traj, title, "tab:green")
     ax2 = fig.add_subplot(1, 2, 2)
@@ -77,25 +78,25 @@ def plot_flight_3d(result: SimResult, traj: Trajectory, path: str | Path,
     ax2.set_title(f"top view: {_error_title(d)}", fontsize=11)
     ax2.legend(loc="best", fontsize=8)
     fig.tight_layout()
-    return save_figure(fig, path)
+    return finish(fig, path)
 
 
 def plot_flights_3d(cases: Sequence[tuple[str, SimResult]], traj: Trajectory,
-                    path: str | Path) -> Path:
+                    path: str | Path | None = None, *, fig: Figure | None = None) -> Figure:
     """Fig. 8.8 a/b: several flights of the same reference side by side in 3-D."""
     n = len(cases)
-    fig = plt.figure(figsize=(6.4 * n, 5.6))
+    fig = new_figure(fig, figsize=(6.4 * n, 5.6))
     colours = ["tab:green", "tab:orange", "tab:cyan", "tab:olive"]
     for i, (label, res) in enumerate(cases):
         ax = fig.add_subplot(1, n, i + 1, projection="3d")
         d = path_distance(traj, res.y[:, :2], extend_end=True)   # as the metric
         _draw_3d(ax, res, traj, f"{label}\n{_error_title(d)}", colours[i % len(colours)])
     fig.tight_layout()
-    return save_figure(fig, path)
+    return finish(fig, path)
 
 
 def plot_errors_inputs(result: SimResult, traj: Trajectory, limits: Limits,
-                       path: str | Path, title: str = "") -> Path:
+                       path: str | Path | None = None, title: str = "", *, fig: Figure | None = None) -> Figure:
     """Errors (path, tracking, heading) and commanded inputs and their rates against time,
     with the reference inputs and the limits drawn."""
     t = result.t
@@ -106,7 +107,8 @@ def plot_errors_inputs(result: SimResult, traj: Trajectory, limits: Limits,
     used_u = result.extras.get("u_ref_used")
     xr_psi = used_x[:, 2] if used_x is not None else result.x_ref[:, 2]
     dpsi = np.angle(np.exp(1j * (y[:, 2] - xr_psi)))
-    fig, axs = plt.subplots(3, 2, figsize=(13, 8.5), sharex=True)
+    fig = new_figure(fig, figsize=(13, 8.5))
+    axs = fig.subplots(3, 2, sharex=True)
     ax = axs[0, 0]
     ax.plot(t, dpath, color="tab:blue", lw=1.1, label="path error (to the nearest path point)")
     ax.plot(t, dtrack, color="tab:orange", lw=1.0, label="tracking error (to x_ref(τ))")
@@ -162,14 +164,15 @@ def plot_errors_inputs(result: SimResult, traj: Trajectory, limits: Limits,
     if title:
         fig.suptitle(title)
     fig.tight_layout()
-    return save_figure(fig, path)
+    return finish(fig, path)
 
 
-def plot_altitude(result: SimResult, path: str | Path, title: str = "Altitude") -> Path:
+def plot_altitude(result: SimResult, path: str | Path | None = None, title: str = "Altitude", *, fig: Figure | None = None) -> Figure:
     """Flown altitude against the reference's ``h_ref(τ)`` at each step's virtual time, and
     their difference (a run whose reference changes altitude: ``result.extras["h_ref"]``)."""
     h_ref = np.asarray(result.extras["h_ref"], float)
-    fig, (ax, ax2) = plt.subplots(2, 1, figsize=(10, 6.4), sharex=True)
+    fig = new_figure(fig, figsize=(10, 6.4))
+    (ax, ax2) = fig.subplots(2, 1, sharex=True)
     ax.plot(result.t, h_ref, color="tab:blue", lw=1.4, label="reference h_ref(τ)")
     ax.plot(result.t, result.y[:, 3], color="tab:green", lw=1.2, ls="--", label="flown")
     ax.set_ylabel("altitude [m]")
@@ -184,4 +187,4 @@ def plot_altitude(result: SimResult, path: str | Path, title: str = "Altitude") 
     for a in (ax, ax2):
         a.grid(alpha=0.3)
     fig.tight_layout()
-    return save_figure(fig, path)
+    return finish(fig, path)

@@ -17,7 +17,8 @@ from matplotlib.ticker import FuncFormatter
 from flatmpc.geo import Origin, to_geodetic
 from flatmpc.sim.loop import SimResult
 from flatmpc.planning.trajectory import Trajectory
-from flatmpc.plots.style import plt, save_figure
+from flatmpc.plots.style import finish, new_figure
+from matplotlib.figure import Figure
 
 __all__ = ["plot_flight_map"]
 
@@ -29,9 +30,9 @@ def _scale_bar_m(span_m: float) -> float:
     return max(m * p for m in (1.0, 2.0, 5.0) if m * p <= raw)
 
 
-def plot_flight_map(result: SimResult, traj: Trajectory, path: str | Path,
+def plot_flight_map(result: SimResult, traj: Trajectory, path: str | Path | None = None,
                     title: str = "Flight", origin: Origin | None = None,
-                    note: str | None = None) -> Path:
+                    note: str | None = None, *, fig: Figure | None = None) -> Figure:
     """The reference, the flown track, the numbered waypoints and the home on a lon/lat map
     (top), and the altitude of both against the distance flown (bottom).
 
@@ -64,7 +65,8 @@ def plot_flight_map(result: SimResult, traj: Trajectory, path: str | Path,
     flat_, flon, _ = to_geodetic(origin, fl[:, 0], fl[:, 1], fl[:, 2])
     wlat, wlon, _ = to_geodetic(origin, wp[:, 0], wp[:, 1], wh)
 
-    fig, (ax, axh) = plt.subplots(2, 1, figsize=(9, 10.5), gridspec_kw={"height_ratios": [3.2, 1]})
+    fig = new_figure(fig, figsize=(9, 10.5))
+    (ax, axh) = fig.subplots(2, 1, gridspec_kw={"height_ratios": [3.2, 1]})
     ax.plot(rlon, rlat, color="tab:blue", lw=2.4, alpha=0.55, label="reference", zorder=2)
     ax.plot(flon, flat_, color="tab:red", lw=1.1, ls="--", label="flown", zorder=3)
     ax.plot(wlon[1:], wlat[1:], "o", color="tab:red", mfc="white", mew=1.6, ms=9,
@@ -123,4 +125,4 @@ def plot_flight_map(result: SimResult, traj: Trajectory, path: str | Path,
     axh.grid(alpha=0.3)
     axh.legend(loc="best", fontsize=8)
     fig.tight_layout()
-    return save_figure(fig, path)
+    return finish(fig, path)

@@ -12,7 +12,8 @@ from pathlib import Path
 import numpy as np
 
 from flatmpc.sim.loop import SimResult
-from flatmpc.plots.style import plt, save_figure
+from flatmpc.plots.style import finish, new_figure
+from matplotlib.figure import Figure
 
 __all__ = ["plot_retiming", "plot_retiming_compare"]
 
@@ -60,24 +61,26 @@ def _finish(axs: np.ndarray, t_max: float, has_distance: bool) -> None:
         ax.grid(alpha=0.3)
 
 
-def plot_retiming(result: SimResult, path: str | Path, title: str = "") -> Path:
+def plot_retiming(result: SimResult, path: str | Path | None = None, title: str = "", *, fig: Figure | None = None) -> Figure:
     """τ (and τ_c where the step re-timed), τ − t, α and the distance to the reference
     point ``z(τ)`` (when recorded) against time, for one flight."""
     has_d = "path_distance_m" in result.extras
-    fig, axs = plt.subplots(4 if has_d else 3, 1, figsize=(10, 9 if has_d else 7), sharex=True)
+    fig = new_figure(fig, figsize=(10, 9 if has_d else 7))
+    axs = fig.subplots(4 if has_d else 3, 1, sharex=True)
     _panels(axs, result, "", _COLOURS[0])
     _finish(axs, float(result.t[-1]) if result.steps else 1.0, has_d)
     if title:
         axs[0].set_title(title, fontsize=11)
     fig.tight_layout()
-    return save_figure(fig, path)
+    return finish(fig, path)
 
 
-def plot_retiming_compare(cases: Sequence[tuple[str, SimResult]], path: str | Path,
-                          title: str = "") -> Path:
+def plot_retiming_compare(cases: Sequence[tuple[str, SimResult]], path: str | Path | None = None,
+                          title: str = "", *, fig: Figure | None = None) -> Figure:
     """:func:`plot_retiming` for several flights (e.g. the modes) on the same axes."""
     has_d = any("path_distance_m" in r.extras for _, r in cases)
-    fig, axs = plt.subplots(4 if has_d else 3, 1, figsize=(10, 9 if has_d else 7), sharex=True)
+    fig = new_figure(fig, figsize=(10, 9 if has_d else 7))
+    axs = fig.subplots(4 if has_d else 3, 1, sharex=True)
     t_max = 1.0
     for i, (label, res) in enumerate(cases):
         _panels(axs, res, label, _COLOURS[i % len(_COLOURS)])
@@ -87,4 +90,4 @@ def plot_retiming_compare(cases: Sequence[tuple[str, SimResult]], path: str | Pa
     if title:
         axs[0].set_title(title, fontsize=11)
     fig.tight_layout()
-    return save_figure(fig, path)
+    return finish(fig, path)

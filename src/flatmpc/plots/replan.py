@@ -8,7 +8,8 @@ import numpy as np
 
 from flatmpc.sim.loop import SimResult
 from flatmpc.planning.trajectory import Trajectory
-from flatmpc.plots.style import plt, save_figure
+from flatmpc.plots.style import finish, new_figure
+from matplotlib.figure import Figure
 
 __all__ = ["plot_replanned_flight"]
 
@@ -16,10 +17,11 @@ _COLOURS = ["tab:blue", "tab:purple", "tab:olive", "tab:cyan", "tab:brown", "tab
 
 
 def plot_replanned_flight(result: SimResult, references: list[tuple[float, Trajectory, float]],
-                          path: str | Path, title: str = "Replanned flight") -> Path:
+                          path: str | Path | None = None, title: str = "Replanned flight", *, fig: Figure | None = None) -> Figure:
     """Top view with each reference (the part flown solid, the abandoned rest dotted), the
     flown path, the points where a new reference took over, and the commanded inputs."""
-    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(13, 5.6), gridspec_kw={"width_ratios": [1.25, 1]})
+    fig = new_figure(fig, figsize=(13, 5.6))
+    (ax, ax2) = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1.25, 1]})
     for r, (t_sw, tr, _) in enumerate(references):
         c = _COLOURS[r % len(_COLOURS)]
         end = references[r + 1][2] if r + 1 < len(references) else tr.tf
@@ -60,4 +62,4 @@ def plot_replanned_flight(result: SimResult, references: list[tuple[float, Traje
     ax2.legend(h1 + h2, l1 + l2, fontsize=8, loc="lower right")
     ax2.set_title("commands across the switch (rate-limited, continuous)", fontsize=11)
     fig.tight_layout()
-    return save_figure(fig, path)
+    return finish(fig, path)

@@ -16,7 +16,9 @@ import numpy as np
 
 from flatmpc.sim.loop import SimResult
 from flatmpc.planning.trajectory import Trajectory
-from flatmpc.plots.style import plt, save_figure
+from flatmpc.plots.style import finish, new_axes, new_figure, plt
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
 
 __all__ = ["mode_colours", "plot_error_vs_wind", "plot_error_vs_direction", "plot_completion",
            "plot_solve_times", "plot_worst_flights"]
@@ -40,8 +42,8 @@ def _log_if_wide(ax: Any, values: np.ndarray) -> None:
         ax.set_yscale("log")
 
 
-def plot_error_vs_wind(stats: Mapping[str, Mapping[str, Any]], path: str | Path,
-                       title: str = "") -> Path:
+def plot_error_vs_wind(stats: Mapping[str, Mapping[str, Any]], path: str | Path | None = None,
+                       title: str = "", *, fig: Figure | None = None) -> Figure:
     """Path error (rms) and largest waypoint miss against wind speed, one line per mode.
 
     Parameters
@@ -52,7 +54,8 @@ def plot_error_vs_wind(stats: Mapping[str, Mapping[str, Any]], path: str | Path,
         a single speed leaves no band).
     """
     col = mode_colours(list(stats))
-    fig, axs = plt.subplots(1, 2, figsize=(12.5, 4.8))
+    fig = new_figure(fig, figsize=(12.5, 4.8))
+    axs = fig.subplots(1, 2)
     panels = (("path", "path error, rms over the flight [m]"),
               ("miss", "largest waypoint miss [m]"))
     allv: dict[str, list[np.ndarray]] = {"path": [], "miss": []}
@@ -77,11 +80,11 @@ def plot_error_vs_wind(stats: Mapping[str, Mapping[str, Any]], path: str | Path,
     if title:
         fig.suptitle(title, fontsize=11)
     fig.tight_layout()
-    return save_figure(fig, path)
+    return finish(fig, path)
 
 
 def plot_error_vs_direction(stats: Mapping[str, Mapping[float, tuple[np.ndarray, np.ndarray]]],
-                            calm: Mapping[str, float], path: str | Path, title: str = "") -> Path:
+                            calm: Mapping[str, float], path: str | Path | None = None, title: str = "", *, fig: Figure | None = None) -> Figure:
     """Compass roses of the median path error (rms) against the wind-from direction.
 
     Parameters
@@ -96,7 +99,7 @@ def plot_error_vs_direction(stats: Mapping[str, Mapping[float, tuple[np.ndarray,
     n = max(1, len(modes))
     ncol = min(n, 3)
     nrow = int(np.ceil(n / ncol))
-    fig = plt.figure(figsize=(4.6 * ncol + 1.2, 4.6 * nrow + 0.4))
+    fig = new_figure(fig, figsize=(4.6 * ncol + 1.2, 4.6 * nrow + 0.4))
     speeds = sorted({sp for m in modes for sp in stats[m]})
     cmap = plt.get_cmap("viridis")
     shade = {sp: cmap(0.15 + 0.75 * i / max(1, len(speeds) - 1)) for i, sp in enumerate(speeds)}
@@ -128,11 +131,11 @@ def plot_error_vs_direction(stats: Mapping[str, Mapping[float, tuple[np.ndarray,
                  + "median path error rms [m] against the direction the wind blows FROM "
                  "(north up, clockwise)", fontsize=11)
     fig.tight_layout(rect=(0, 0, 0.86, 0.95))
-    return save_figure(fig, path)
+    return finish(fig, path)
 
 
-def plot_completion(counts: Mapping[str, tuple[int, int, int]], path: str | Path,
-                    title: str = "") -> Path:
+def plot_completion(counts: Mapping[str, tuple[int, int, int]], path: str | Path | None = None,
+                    title: str = "", *, ax: Axes | None = None) -> Figure:
     """Completion rate per mode: stacked bars of completed / not completed / failed runs.
 
     Parameters
@@ -141,7 +144,7 @@ def plot_completion(counts: Mapping[str, tuple[int, int, int]], path: str | Path
         ``mode -> (completed, not completed, failed)`` run counts.
     """
     modes = list(counts)
-    fig, ax = plt.subplots(figsize=(8.5, 0.8 + 0.65 * max(1, len(modes))))
+    fig, ax = new_axes(ax, figsize=(8.5, 0.8 + 0.65 * max(1, len(modes))))
     y = np.arange(len(modes))
     parts = (("completed", "tab:green"), ("not completed", "tab:orange"),
              ("failed (raised)", "tab:red"))
@@ -163,11 +166,11 @@ def plot_completion(counts: Mapping[str, tuple[int, int, int]], path: str | Path
     ax.legend(fontsize=8, loc="center left", bbox_to_anchor=(1.01, 0.5), frameon=False)
     ax.set_title(title or "completion rate per mode")
     fig.tight_layout()
-    return save_figure(fig, path)
+    return finish(fig, path)
 
 
-def plot_solve_times(stats: Mapping[str, tuple[np.ndarray, np.ndarray]], path: str | Path,
-                     Te_ms: float | None = None, title: str = "") -> Path:
+def plot_solve_times(stats: Mapping[str, tuple[np.ndarray, np.ndarray]], path: str | Path | None = None,
+                     Te_ms: float | None = None, title: str = "", *, ax: Axes | None = None) -> Figure:
     """Distribution over the runs of the per-run median and 99th-percentile solve times.
 
     Parameters
@@ -179,7 +182,7 @@ def plot_solve_times(stats: Mapping[str, tuple[np.ndarray, np.ndarray]], path: s
     """
     modes = list(stats)
     col = mode_colours(modes)
-    fig, ax = plt.subplots(figsize=(max(6.5, 2.0 * len(modes) + 2.5), 4.8))
+    fig, ax = new_axes(ax, figsize=(max(6.5, 2.0 * len(modes) + 2.5), 4.8))
     data, pos, labels, colours = [], [], [], []
     for i, m in enumerate(modes):
         for k, lab in enumerate(("median", "p99")):
@@ -208,11 +211,11 @@ def plot_solve_times(stats: Mapping[str, tuple[np.ndarray, np.ndarray]], path: s
     ax.set_title(title or "solve time per step over the runs: each run's median and 99th "
                  "percentile\n(box: 25–75 %, whiskers: 5–95 % of the runs)", fontsize=10.5)
     fig.tight_layout()
-    return save_figure(fig, path)
+    return finish(fig, path)
 
 
 def plot_worst_flights(cases: Sequence[tuple[str, str, SimResult]], trajectory: Trajectory,
-                       path: str | Path) -> Path:
+                       path: str | Path | None = None, *, fig: Figure | None = None) -> Figure:
     """Top views of the worst run of each mode over the reference and its waypoints, each
     above its path error against time.
 
@@ -227,7 +230,7 @@ def plot_worst_flights(cases: Sequence[tuple[str, str, SimResult]], trajectory: 
     n = max(1, len(cases))
     ncol = min(n, 3)
     nrow = int(np.ceil(n / ncol))
-    fig = plt.figure(figsize=(6.2 * ncol, 7.4 * nrow))
+    fig = new_figure(fig, figsize=(6.2 * ncol, 7.4 * nrow))
     gs = fig.add_gridspec(2 * nrow, ncol, height_ratios=[3.2, 1.0] * nrow)
     t = np.linspace(trajectory.t0, trajectory.tf, 3000)
     z = trajectory.flat(t)
@@ -255,4 +258,4 @@ def plot_worst_flights(cases: Sequence[tuple[str, str, SimResult]], trajectory: 
         ax2.grid(alpha=0.3)
     fig.suptitle("worst run of each mode", fontsize=12)
     fig.tight_layout()
-    return save_figure(fig, path)
+    return finish(fig, path)

@@ -8,7 +8,8 @@ import numpy as np
 
 from flatmpc.settings.limits import Limits
 from flatmpc.planning.trajectory import Trajectory
-from flatmpc.plots.style import LIMIT_STYLE, plt, save_figure
+from flatmpc.plots.style import LIMIT_STYLE, finish, new_figure
+from matplotlib.figure import Figure
 
 __all__ = ["plot_reference_path", "plot_reference_inputs", "plot_reference_altitude"]
 
@@ -23,12 +24,13 @@ def _limited(ax, t: np.ndarray, y: np.ndarray, label: str, lo: float, hi: float)
     ax.set_ylabel(label)
 
 
-def plot_reference_path(traj: Trajectory, path: str | Path, title: str = "Reference trajectory") -> Path:
+def plot_reference_path(traj: Trajectory, path: str | Path | None = None, title: str = "Reference trajectory", *, fig: Figure | None = None) -> Figure:
     """Fig. 8.6: the path through the waypoints (east on the horizontal axis, north up)
     with heading arrows, and the heading angle against time."""
     t = np.linspace(traj.t0, traj.tf, 2000)
     x = traj.state(t)
-    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(12, 5.2), gridspec_kw={"width_ratios": [1.2, 1]})
+    fig = new_figure(fig, figsize=(12, 5.2))
+    (ax, ax2) = fig.subplots(1, 2, gridspec_kw={"width_ratios": [1.2, 1]})
     ax.plot(x[:, 1], x[:, 0], color="tab:blue", lw=1.6, label="reference")
     wp = traj.waypoints
     ax.plot(wp[1:, 1], wp[1:, 0], "o", color="tab:red", ms=7, label="waypoints")
@@ -53,15 +55,16 @@ def plot_reference_path(traj: Trajectory, path: str | Path, title: str = "Refere
     ax2.grid(alpha=0.3)
     ax2.legend(fontsize=9)
     ax2.set_title("Heading")
-    return save_figure(fig, path)
+    return finish(fig, path)
 
 
-def plot_reference_inputs(traj: Trajectory, limits: Limits, path: str | Path) -> Path:
+def plot_reference_inputs(traj: Trajectory, limits: Limits, path: str | Path | None = None, *, fig: Figure | None = None) -> Figure:
     """Fig. 8.7: airspeed and bank angle and their derivatives, with the limits drawn."""
     t = np.linspace(traj.t0, traj.tf, 3000)
     u = traj.input(t)
     du = traj.input_rate(t)
-    fig, axs = plt.subplots(2, 2, figsize=(12, 6.5), sharex=True)
+    fig = new_figure(fig, figsize=(12, 6.5))
+    axs = fig.subplots(2, 2, sharex=True)
     rows = [
         (axs[0, 0], u[:, 0], "airspeed v_a [m/s]", (limits.airspeed_min, limits.airspeed_max)),
         (axs[0, 1], u[:, 1], "bank Φ [rad]", (-limits.bank, limits.bank)),
@@ -78,14 +81,15 @@ def plot_reference_inputs(traj: Trajectory, limits: Limits, path: str | Path) ->
     axs[1, 1].set_xlabel("t [s]")
     fig.suptitle("Reference inputs and their rates (grey lines: waypoint times)")
     fig.tight_layout()
-    return save_figure(fig, path)
+    return finish(fig, path)
 
 
-def plot_reference_altitude(traj: Trajectory, limits: Limits, path: str | Path) -> Path:
+def plot_reference_altitude(traj: Trajectory, limits: Limits, path: str | Path | None = None, *, fig: Figure | None = None) -> Figure:
     """The altitude profile ``h(t)`` through the waypoints' altitudes, and its climb rate and
     vertical acceleration with their limits (a reference that changes altitude)."""
     t = np.linspace(traj.t0, traj.tf, 3000)
-    fig, axs = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
+    fig = new_figure(fig, figsize=(10, 8))
+    axs = fig.subplots(3, 1, sharex=True)
     axs[0].plot(t, traj.altitude_at(t), color="tab:blue", lw=1.4, label="h(t)")
     wp = np.asarray(traj.waypoints, float)
     if wp.shape[1] > 2:
@@ -106,4 +110,4 @@ def plot_reference_altitude(traj: Trajectory, limits: Limits, path: str | Path) 
     axs[2].set_xlabel("t [s]")
     fig.suptitle("Reference altitude (grey lines: waypoint times)")
     fig.tight_layout()
-    return save_figure(fig, path)
+    return finish(fig, path)

@@ -13,6 +13,7 @@ so a step of 0.01 s costs on the order of 0.1 ms.
 from __future__ import annotations
 
 import math
+from collections.abc import Hashable
 
 import numpy as np
 
@@ -259,6 +260,23 @@ class FixedWingPlant(Plant):
             raise ScenarioError(f"wind: expected a Wind, got {type(wind).__name__}")
         self.wind = wind
         self._wind = (float(wind.dx), float(wind.dy), 0.0)
+
+    def calm_copy(self) -> Plant:
+        """The same airframe and autopilot in calm air (no wind, no gusts)."""
+        if type(self) is not FixedWingPlant:   # a subclass may fly otherwise: copy it
+            plant = super().calm_copy()
+            plant.gusts = "none"               # type: ignore[attr-defined]
+            return plant
+        return FixedWingPlant(Wind(), "none", self.seed, self.params, self.inner_dt, self.va_lim,
+                              self.bank_lim, self.design, self.min_airspeed, self.max_bank,
+                              self.max_pitch)
+
+    @property
+    def identification_key(self) -> Hashable | None:
+        if type(self) is not FixedWingPlant:
+            return None
+        return ("6dof", self.params, self.design, self.inner_dt, self.va_lim, self.bank_lim,
+                self.min_airspeed, self.max_bank, self.max_pitch)
 
     # ------------------------------------------------------------------ extras
     @property

@@ -11,17 +11,18 @@ computation: no file I/O (see :mod:`flatmpc.formats.results`).
 from __future__ import annotations
 
 import time
+import warnings
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from flatmpc.control.base import Controller
-from flatmpc.errors import ResultFileError, ScenarioError
+from flatmpc.errors import IdentificationWarning, ResultFileError, ScenarioError
 from flatmpc.sim.plant import OUTPUT_NAMES, Plant
 from flatmpc.planning.trajectory import Trajectory
 
-__all__ = ["RESULT_VERSION", "SimResult", "simulate"]
+__all__ = ["MARGIN_FRACTION", "MIN_MARGIN_S", "RESULT_VERSION", "SimResult", "simulate"]
 
 #: Version tag of the serialised result format.
 RESULT_VERSION = 1
@@ -135,8 +136,14 @@ class SimResult:
             raise ResultFileError(f"result data: malformed ({e})") from None
 
 
+#: The default time allowed past the reference's end: the larger of this [s] ...
+MIN_MARGIN_S = 60.0
+#: ... and this fraction of the reference's duration (a headwind slows the flight).
+MARGIN_FRACTION = 0.5
+
+
 def simulate(trajectory: Trajectory, controller: Controller, plant: Plant, Te: float,
-             t_end: float | None = None, *, margin_s: float = 30.0,
+             t_end: float | None = None, *, margin_s: float | None = None,
              start: np.ndarray | None = None, heading: float | None = None,
              airspeed: float | None = None, meta: dict[str, Any] | None = None) -> SimResult:
     """Run ``controller`` on ``plant`` along ``trajectory`` and record every step.
@@ -156,19 +163,38 @@ def simulate(trajectory: Trajectory, controller: Controller, plant: Plant, Te: f
     t_end : float, optional
         Hard time limit; default ``trajectory.tf + margin_s``. The run also ends as soon
         as the controller's virtual time ``info.tau`` reaches ``trajectory.tf``.
-    margin_s : float
-        Time allowed past the end of the reference when ``t_end`` is not given [s].
+    margin_s : float, optional
+        Time allowed past the end of the reference when ``t_end`` is not given [s];
+        default the larger of :data:`MIN_MARGIN_S` and :data:`MARGIN_FRACTION` of the
+        reference's duration.
     start : array_like (3,), optional
         Start ``(x, y, h)``; default the reference start at its altitude.
     heading, airspeed : float, optional
-        Initial heading [rad] and airspeed [m/s]; default the reference's at ``t0``.
+        Initial heading [rad] and airspeed [m/s]; default those of the reference at
+        ``t0`` in the plant's steady wind (:attr:`~flatmpc.sim.plant.Plant.wind`, the
+        wind-aware flat maps: crabbed into the wind, at the airspeed that keeps the
+        planned ground speed), the reference's own where the plant does not say.
     meta : dict, optional
         Extra metadata stored in the result.
 
     Returns
     -------
     SimResult
+
+    Warns
+    -----
+    IdentificationWarning
+        If the controller was identified on another vehicle than ``plant``.
     """
+    from flatmpc.control.modes import plant_label
+
+    on = getattr(controller, "identified_on", None)
+    if on is not None and on != plant_label(plant):
+        warnings.warn(f"the controller was identified on {on} and flies {plant_label(plant)}: "
+                      f"build it with make_controller(..., plant=<this plant>)",
+                      IdentificationWarning, stacklevel=2)
+    if margin_s is None:
+        margin_s = max(MIN_MARGIN_S, MARGIN_FRACTION * (trajectory.tf - trajectory.t0))
     if isinstance(Te, bool) or not isinstance(Te, (int, float)) or not np.isfinite(Te) or Te <= 0:
         raise ScenarioError(f"Te: expected a finite control period > 0 s, got {Te!r}")
     if not np.isfinite(margin_s) or margin_s < 0:
@@ -187,6 +213,15 @@ def simulate(trajectory: Trajectory, controller: Controller, plant: Plant, Te: f
             p = np.append(p, trajectory.altitude)
         if p.shape != (3,) or not np.all(np.isfinite(p)):
             raise ScenarioError(f"start: expected finite (x, y, h), got {start!r}")
+    wind = getattr(plant, "wind", None)
+    if (heading is None or airspeed is None) and wind is not None and wind.speed > 0 \
+            and trajectory.system.n_z == 2:
+        from flatmpc.control.mpc.discretize import air_relative_reference
+
+        t0a = np.array([t0])
+        x0, u0 = air_relative_reference(trajectory.system,
+                                        trajectory.flags(t0a, trajectory.system.q),
+                                        wind.vector, x0)
     psi0 = float(x0[0, 2]) if heading is None else float(heading)
     va0 = float(u0[0, 0]) if airspeed is None else float(airspeed)
     if not (np.isfinite(psi0) and np.isfinite(va0) and va0 > 0):

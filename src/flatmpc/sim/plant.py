@@ -1,16 +1,34 @@
-"""Simulation plants behind one interface, and the 3-DOF plant (8.35).
+"""The plant contract, and the 3-DOF plant (8.35).
 
-A plant takes the MPC's pseudo-controls ``u_cmd = (v_a, Φ)`` (airspeed [m/s] and
-bank [rad] commands), holds them over one control period (zero-order hold) and
-integrates its own dynamics at a finer step. :meth:`Plant.output` returns the
-measurement the controller sees::
+A plant is a simulated vehicle under its own inner loops. It takes the MPC's
+pseudo-controls ``u_cmd = (v_a, Φ)`` (airspeed [m/s] and bank [rad] commands), holds them
+over one control period (zero-order hold) and integrates its own dynamics at a finer
+step. :meth:`Plant.output` returns the measurement the controller sees::
 
     (x [m north], y [m east], Ψ [rad, unwrapped], h [m altitude], v_a [m/s], Φ [rad])
+
+The contract, in full (every flight of :func:`flatmpc.sim.loop.simulate`, every
+identification flight of :func:`flatmpc.control.identify.identify` uses only this):
+
+* :meth:`Plant.reset`, :meth:`Plant.step`, :meth:`Plant.output` and
+  :meth:`Plant.set_wind` must be implemented;
+* :attr:`Plant.status` is ``"ok"`` while the vehicle is in its envelope, else a reason
+  (the loop stops the flight then); :attr:`Plant.t` is the time since the reset;
+* the heading in :meth:`Plant.output` is *unwrapped* (continuous, not wrapped to ±π);
+* :meth:`Plant.command_altitude` receives the vertical reference every step of a 3-D
+  mission (the default stores it in ``altitude_ref``);
+* :meth:`Plant.calm_copy` gives the vehicle in calm air for identification (default: a
+  deep copy with :meth:`Plant.set_wind` of no wind; override it where the plant cannot be
+  deep-copied or has turbulence of its own), :attr:`Plant.identification_key` lets
+  identification results be cached (default ``None``: not cached), and :attr:`Plant.wind`
+  is the steady wind if the plant knows it (used to start a flight crabbed into it).
 """
 
 from __future__ import annotations
 
+import copy
 from abc import ABC, abstractmethod
+from collections.abc import Hashable
 
 import numpy as np
 
@@ -42,6 +60,8 @@ class Plant(ABC):
     name: str = "plant"
     t: float = 0.0
     status: str = "ok"
+    #: The steady wind the plant flies in, ``None`` where it does not say.
+    wind: Wind | None = None
 
     @abstractmethod
     def reset(self, position: np.ndarray, heading: float, airspeed: float) -> None:
@@ -66,6 +86,22 @@ class Plant(ABC):
         this every step for a reference that changes altitude (``h_ref(τ)``, ``ḣ_ref(τ)``
         at the controller's virtual time)."""
         self.altitude_ref = (float(altitude), float(climb_rate))
+
+    def calm_copy(self) -> Plant:
+        """The same vehicle in calm air, for identification flights: no steady wind, no
+        turbulence, exact measurements. The default is a deep copy given no wind by
+        :meth:`set_wind`; a plant with turbulence or sensor models of its own, or one
+        that cannot be deep-copied, overrides it."""
+        plant = copy.deepcopy(self)
+        plant.set_wind(Wind())
+        return plant
+
+    @property
+    def identification_key(self) -> Hashable | None:
+        """A hashable description of the vehicle's dynamics: two plants with equal keys
+        have the same turn gain, response delay and gust lag, so identification results
+        are cached by it. ``None`` (the default): identified on every call."""
+        return None
 
 
 class UAV3DOFPlant(Plant):
@@ -145,3 +181,14 @@ class UAV3DOFPlant(Plant):
             raise ScenarioError(f"wind: expected a Wind, got {type(wind).__name__}")
         self.wind = wind
         self._d = wind.vector
+
+    def calm_copy(self) -> Plant:
+        if type(self) is not UAV3DOFPlant:     # a subclass may fly otherwise: copy it
+            return super().calm_copy()
+        return UAV3DOFPlant(Wind(), self.va_lim, self.bank_lim, self.substeps)
+
+    @property
+    def identification_key(self) -> Hashable | None:
+        if type(self) is not UAV3DOFPlant:
+            return None
+        return ("3dof", self.va_lim, self.bank_lim, self.substeps)

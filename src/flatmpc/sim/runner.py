@@ -8,7 +8,7 @@ controller wrapped in a :class:`~flatmpc.control.replan.ReplanningController`.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
@@ -20,8 +20,8 @@ from flatmpc.settings.scenario import Scenario
 from flatmpc.sim.loop import SimResult, simulate
 from flatmpc.planning.trajectory import Trajectory
 
-__all__ = ["identified", "join_state", "make_plant", "run_case", "references_from_meta", "replan_attempts",
-           "MAX_START_DISTANCE_M"]
+__all__ = ["MAX_START_DISTANCE_M", "join_state", "make_plant", "references_from_meta",
+           "replan_attempts", "run_case"]
 
 #: A start farther than this from every point of the reference is refused [m].
 MAX_START_DISTANCE_M = 5000.0
@@ -50,92 +50,19 @@ def make_plant(scenario: Scenario) -> Plant:
     return plant
 
 
-#: Identified turn gains, response delays and gust lags of the plants flown in this
-#: process, by plant and conditions.
-_TURN_GAINS: dict[tuple[Any, ...], float] = {}
-_DELAYS: dict[tuple[Any, ...], float] = {}
-_GUST_LAGS: dict[tuple[Any, ...], float] = {}
+def _scenario_conditions(scenario: Scenario, plant: Plant) -> Plant:
+    """A user's ``plant`` in the scenario's conditions: its steady wind, and its sensor
+    faults (a :class:`~flatmpc.sim.sensors.SensorFaults` around the plant) if it has any."""
+    if not isinstance(plant, Plant):
+        raise ScenarioError(f"plant: expected a flatmpc.Plant, got {type(plant).__name__}")
+    sim = scenario.simulation
+    plant.set_wind(sim.wind)
+    if sim.noise_std is not None or sim.delay_steps or sim.nan_rate or sim.outlier_rate:
+        from flatmpc.sim.sensors import SensorFaults
 
-
-def design_gust_time_constant(scenario: Scenario, trajectory: Trajectory, airspeed: float) -> float:
-    """``controller.gust_filter_s = "auto"`` of a scenario: the Kalman time constant
-    (:func:`~flatmpc.control.wind_estimator.kalman_gust_time_constant`) for its horizontal
-    position noise (``simulation.noise_std``, the larger of north and east; 0 without)
-    and Dryden *light* turbulence in the reference's altitude band, flown at
-    ``airspeed``: 0.05 s without noise, 0.098 s with 5 cm. Light, not the envelope's
-    moderate, because the controller holds the gust over its horizon and so wants a
-    smoother estimate than the best one: in moderate turbulence with 5 cm of position
-    noise (6-DOF, calm air, 10 seeds) the light value flew 3.51 m median where the
-    moderate one (0.069 s) flew 4.60 m and 0.15 s flew 3.90 m (README, "Robust
-    flight")."""
-    from flatmpc.sim.turbulence import DRYDEN_TABLE, altitude_band_for
-    from flatmpc.control.wind_estimator import kalman_gust_time_constant
-
-    noise = scenario.simulation.noise_std
-    sp = 0.0 if noise is None else float(max(noise[0], noise[1]))
-    cond = DRYDEN_TABLE[(altitude_band_for(trajectory.altitude), "light")]
-    return kalman_gust_time_constant(sp, scenario.controller.Te, cond.sigma_v, cond.L_v, airspeed)
-
-
-def identified(scenario: Scenario, trajectory: Trajectory) -> Scenario:
-    """``scenario`` with ``controller.gust_filter_s = "auto"`` resolved
-    (:func:`design_gust_time_constant`), and ``controller.turn_gain = "identify"`` and
-    ``controller.response_delay_s = "identify"`` resolved on its plant under the inner
-    loops, in calm air at the reference's initial airspeed: the turn-rate gain
-    (:func:`~flatmpc.control.mpc.turn_gain.identify_turn_gain`, to three decimals; 1 for the 3-DOF
-    plant), then the delay of the turn behind the bank command
-    (:func:`~flatmpc.control.mpc.turn_gain.identify_response_delay`, with that gain; 0 for the
-    3-DOF plant) plus the simulated measurement delay (``simulation.delay_steps`` control
-    periods): the lead then predicts the state from the old measurement to the time the
-    vehicle answers the command. ``controller.gust_lag_s = "identify"`` is resolved the
-    same way (:func:`~flatmpc.control.mpc.turn_gain.identify_gust_lag`: the lag of the vehicle's
-    drift behind a side-wind step; 0 for the 3-DOF plant). Other scenarios are returned as
-    they are."""
-    import dataclasses
-
-    cs = scenario.controller
-    if (cs.turn_gain != "identify" and cs.response_delay_s != "identify"
-            and cs.gust_lag_s != "identify" and cs.gust_filter_s != "auto"):
-        return scenario
-    from flatmpc.control.mpc.turn_gain import identify_gust_lag, identify_response_delay, identify_turn_gain
-    from flatmpc.settings.wind import Wind
-
-    sim, lim = scenario.simulation, scenario.limits
-    va = float(np.clip(trajectory.input(np.array([trajectory.t0]))[0, 0],
-                       lim.airspeed_min, lim.airspeed_max))
-    calm = dataclasses.replace(sim, wind=Wind(), gusts="none", noise_std=None, delay_steps=0,
-                               nan_rate=0.0, outlier_rate=0.0)
-    key = (sim.plant, lim, cs.Te, round(va, 3))
-    changes: dict[str, float] = {}
-    plants: list[Plant] = []           # one calm plant for every flight (each resets it)
-
-    def cached(table: dict[tuple[Any, ...], float], tkey: tuple[Any, ...],
-               identify: Callable[[Plant], float]) -> float:
-        """``table[tkey]``, identified on the calm plant (made on first use) if absent."""
-        v = table.get(tkey)
-        if v is None:
-            if not plants:
-                plants.append(make_plant(scenario.with_(simulation=calm)))
-            v = table[tkey] = identify(plants[0])
-        return v
-
-    k = cs.turn_gain
-    if k == "identify":
-        k = changes["turn_gain"] = cached(
-            _TURN_GAINS, key, lambda p: round(identify_turn_gain(p, va, Te=cs.Te), 3))
-    if cs.response_delay_s == "identify":
-        gain = float(k) if not isinstance(k, str) else 1.0
-        d = cached(_DELAYS, (*key, gain),
-                   lambda p: identify_response_delay(p, va, gain, Te=cs.Te,
-                                                     bank=min(0.3, lim.bank),
-                                                     bank_rate=lim.bank_rate))
-        changes["response_delay_s"] = d + sim.delay_steps * cs.Te
-    if cs.gust_lag_s == "identify":
-        changes["gust_lag_s"] = cached(_GUST_LAGS, key,
-                                       lambda p: identify_gust_lag(p, va, Te=cs.Te))
-    if cs.gust_filter_s == "auto":
-        changes["gust_filter_s"] = design_gust_time_constant(scenario, trajectory, va)
-    return scenario.with_(controller=dataclasses.replace(cs, **changes))
+        plant = SensorFaults(plant, noise_std=sim.noise_std, delay_steps=sim.delay_steps,
+                             nan_rate=sim.nan_rate, outlier_rate=sim.outlier_rate, seed=sim.seed)
+    return plant
 
 
 def references_from_meta(meta: dict[str, Any]) -> list[tuple[float, Trajectory, float]]:
@@ -195,15 +122,15 @@ def join_state(scenario: Scenario, trajectory: Trajectory, t_join: float) -> tup
 
 def run_case(scenario: Scenario, trajectory: Trajectory, mode: str = "tracking",
              start: np.ndarray | None = None,
-             heading: float | None = None, *,
+             heading: float | None = None, *, plant: Plant | None = None,
              controller_factory: Any = None) -> tuple[SimResult, Metrics]:
     """Fly one case; returns ``(SimResult, Metrics)``.
 
     Parameters
     ----------
     scenario : Scenario
-        Limits, controller settings, and ``simulation`` (plant, wind, gusts, seed, margin);
-        its ``events`` / ``moving_target`` turn on replanning.
+        Limits, controller settings, and ``simulation`` (plant, wind, gusts, sensors,
+        seed, margin); its ``events`` / ``moving_target`` turn on replanning.
     trajectory : Trajectory
         The planned reference.
     mode : str
@@ -218,19 +145,37 @@ def run_case(scenario: Scenario, trajectory: Trajectory, mode: str = "tracking",
     heading : float, optional
         Initial heading [rad] (from north toward east); default
         ``simulation.path_start_heading`` for a given ``start``, else as described there.
+    plant : Plant, optional
+        The vehicle to fly, instead of the scenario's own (``simulation.plant``,
+        :func:`make_plant`). The case is the scenario's all the same: the plant is given
+        the scenario's steady wind (:meth:`~flatmpc.sim.plant.Plant.set_wind`) and, where
+        the scenario has sensor faults, wrapped in them
+        (:class:`~flatmpc.sim.sensors.SensorFaults`); the controller is identified on it
+        (:func:`~flatmpc.control.modes.make_controller`). Turbulence is the plant's own
+        (``simulation.gusts`` is the built-in 6-DOF plant's).
     controller_factory : callable, optional
         ``controller_factory(scenario, trajectory) -> Controller`` to fly instead of the
         mode's Python controller (e.g. a compiled one,
-        :class:`~flatmpc.codegen.CompiledController`); not with replanning.
+        :class:`~flatmpc.codegen.CompiledController`); it is given the scenario with its
+        identified settings resolved; not with replanning.
 
     Raises
     ------
     ScenarioError
         Unknown mode, or a start farther than :data:`MAX_START_DISTANCE_M` from the reference.
     """
-    from flatmpc.control.modes import make_controller
+    from flatmpc.control.identify import identify
+    from flatmpc.control.modes import check_mode, make_controller, plant_label
 
-    scenario = identified(scenario, trajectory)
+    if controller_factory is None:
+        check_mode(mode)
+    if plant is None:
+        plant = make_plant(scenario)
+    else:
+        plant = _scenario_conditions(scenario, plant)
+    # identified once, on the plant flown: the controller (and every controller a
+    # replanning flight builds) takes the resolved settings
+    scenario = identify(scenario, trajectory, plant)
     replanning = bool(scenario.events) or scenario.moving_target is not None
     if controller_factory is not None:
         if replanning:
@@ -240,18 +185,17 @@ def run_case(scenario: Scenario, trajectory: Trajectory, mode: str = "tracking",
     elif replanning:
         from flatmpc.control.replan import ReplanningController
 
-        make_controller(mode, scenario, trajectory)   # unknown modes fail here, typed
         controller = ReplanningController(
-            scenario, trajectory, lambda sc, tr: make_controller(mode, sc, tr),
+            scenario, trajectory, lambda sc, tr: make_controller(mode, sc, tr, plant=plant),
             moving_target=scenario.moving_target)
     else:
-        controller = make_controller(mode, scenario, trajectory)
+        controller = make_controller(mode, scenario, trajectory, plant=plant)
+    controller.identified_on = plant_label(plant)
     # every measurement passes the guard: a NaN or out-of-range one never reaches a QP
     from flatmpc.control.guard import MeasurementGuard
 
     inner = controller
     controller = MeasurementGuard(controller, scenario.limits)
-    plant = make_plant(scenario)
     if heading is None and start is not None:
         heading = scenario.simulation.path_start_heading
     if heading is not None and not math.isfinite(heading):

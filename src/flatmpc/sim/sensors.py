@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Hashable
 from typing import Any
 
 import numpy as np
@@ -116,6 +117,18 @@ class SensorFaults(Plant):
 
     def set_wind(self, wind: Wind) -> None:
         self.plant.set_wind(wind)
+
+    @property
+    def wind(self) -> Wind | None:   # type: ignore[override]
+        return self.plant.wind
+
+    def calm_copy(self) -> Plant:
+        """The wrapped vehicle's calm copy, with exact sensors."""
+        return self.plant.calm_copy()
+
+    @property
+    def identification_key(self) -> Hashable | None:
+        return self.plant.identification_key
 
     def output(self) -> np.ndarray:
         y = self._fifo[0].copy()        # the oldest kept: delay_steps steps old once full

@@ -24,12 +24,13 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from typing import Any, Callable
 
 import numpy as np
 
 from flatmpc.control.base import Controller, StepInfo
-from flatmpc.errors import ScenarioError
+from flatmpc.errors import IdentificationWarning, ScenarioError
 from flatmpc.settings.limits import Limits
 from flatmpc.control.mpc.discretize import WIND_DIM
 from flatmpc.settings.controller import ControllerSettings
@@ -91,10 +92,10 @@ class MPCController(Controller):
         The vehicle's turn-rate gain and the bank map (``settings.turn_gain``).
     response_delay : float
         The compensated delay of the vehicle's turn [s] (``settings.response_delay_s``;
-        0 when it is left ``"identify"`` without the runner).
+        0, with a warning, when it is left ``"identify"``).
     gust_lag : float
         The lag of the vehicle's drift behind a side gust [s] (``settings.gust_lag_s``;
-        0 when it is left ``"identify"`` without the runner).
+        0, with a warning, when it is left ``"identify"``).
     lead : float
         ``response_delay + gust_lag``: the QP plans from the state this far ahead.
     wind_estimate : ndarray (2,)
@@ -151,16 +152,24 @@ class MPCController(Controller):
         self.horizons: dict[int, Horizon] = {self.N: Horizon(self.problem, self.models, self.N)}
         self.clock: Clock = clock(self)
         self._known_wind = None if wind is None else wind.vector
-        gf = s.gust_filter_s          # "auto" is resolved by the runner; unresolved: no noise
+        unresolved = [k for k in ("turn_gain", "response_delay_s", "gust_lag_s")
+                      if getattr(s, k) == "identify"]
+        if unresolved:
+            warnings.warn(
+                f"controller.{', '.join(unresolved)} = 'identify' but no plant was identified: "
+                f"this {self.name} controller flies gain 1, delay 0 and lag 0 (the chapter's "
+                f"model). Build it with flatmpc.make_controller(mode, scenario, trajectory, "
+                f"plant=...) or give numbers", IdentificationWarning, stacklevel=3)
+        gf = s.gust_filter_s     # "auto" is designed by make_controller; unresolved: no noise
         self._estimator = WindEstimator(s.wind_filter_s if wind_filter_s is None else wind_filter_s,
                                         MIN_GUST_TIME_CONSTANT if gf == "auto" else float(gf))
         self._zero_w = np.zeros(WIND_DIM)
-        tg = s.turn_gain            # "identify" is resolved by the runner; unresolved: 1
+        tg = s.turn_gain
         self.turn = TurnGain(float(sys_.g), None if tg == "estimate"
                              else 1.0 if tg == "identify" else float(tg))
-        rd = s.response_delay_s            # "identify" is resolved by the runner; unresolved: 0
+        rd = s.response_delay_s
         self.response_delay = 0.0 if isinstance(rd, str) else float(rd)
-        gl = s.gust_lag_s                  # "identify" is resolved by the runner; unresolved: 0
+        gl = s.gust_lag_s
         self.gust_lag = 0.0 if isinstance(gl, str) else float(gl)
         self.lead = self.response_delay + self.gust_lag
         self._g = float(sys_.g)

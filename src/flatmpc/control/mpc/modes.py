@@ -94,15 +94,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from flatmpc.control.l1 import L1Guidance
-from flatmpc.settings.scenario import Scenario
-from flatmpc.planning.trajectory import Trajectory
 from flatmpc.control.mpc.clock import Clock, NominalClock, RetimedClock
 from flatmpc.control.mpc.controller import MPCController
 from flatmpc.control.mpc.plans import FixedSpeed, SpeedInput, SpeedSearch
 
-__all__ = ["PathMPC", "SpeedLinearMPC", "SpeedMPC", "TrackingMPC", "make_l1", "make_path",
-           "make_speed", "make_speed_linear", "make_tracking"]
+__all__ = ["PathMPC", "SpeedLinearMPC", "SpeedMPC", "TrackingMPC"]
 
 
 def _tracking_clock(c: MPCController) -> Clock:
@@ -159,29 +155,3 @@ class SpeedLinearMPC(MPCController):
     name = "speed-linear"
     make_clock = staticmethod(_path_clock)
     plan_strategy = SpeedInput
-
-
-# --------------------------------------------------------------------------- factories
-def make_tracking(scenario: Scenario, trajectory: Trajectory) -> TrackingMPC:
-    """``tracking`` mode of a scenario (its limits and controller settings)."""
-    return TrackingMPC(trajectory, scenario.limits, scenario.controller)
-
-
-def make_path(scenario: Scenario, trajectory: Trajectory) -> PathMPC:
-    """``path`` mode of a scenario."""
-    return PathMPC(trajectory, scenario.limits, scenario.controller)
-
-
-def make_speed(scenario: Scenario, trajectory: Trajectory) -> SpeedMPC:
-    """``speed`` mode of a scenario."""
-    return SpeedMPC(trajectory, scenario.limits, scenario.controller)
-
-
-def make_speed_linear(scenario: Scenario, trajectory: Trajectory) -> SpeedLinearMPC:
-    """``speed-linear`` mode of a scenario."""
-    return SpeedLinearMPC(trajectory, scenario.limits, scenario.controller)
-
-
-def make_l1(scenario: Scenario, trajectory: Trajectory) -> L1Guidance:
-    """``l1`` baseline of a scenario: L1 guidance under its limits at its control period."""
-    return L1Guidance(trajectory, scenario.limits, scenario.controller.Te)

@@ -22,10 +22,8 @@ import math
 import numpy as np
 
 from flatmpc.errors import ScenarioError
-from flatmpc.sim.plant import Plant
-from flatmpc.settings.wind import Wind
 
-__all__ = ["TurnGain", "identify_gust_lag", "identify_response_delay", "identify_turn_gain"]
+__all__ = ["TurnGain"]
 
 
 class TurnGain:
@@ -139,114 +137,3 @@ class TurnGain:
         # dΦ_p/dΦ = k cos²Φ_p / cos²Φ; its smallest value on |Φ| <= bank
         slope = min(k, k * math.cos(b) ** 2 / math.cos(bank) ** 2)
         return b, bank_rate * slope
-
-
-def identify_turn_gain(plant: Plant, airspeed: float, bank: float = 0.2, Te: float = 0.01,
-                       settle_s: float = 10.0, measure_s: float = 10.0, g: float = 9.81) -> float:
-    """Turn-rate gain ``k`` of a plant under its inner loops, from two steady turns.
-
-    The plant (give it calm air) is flown at ``airspeed`` with the bank command ``±bank``
-    held for ``settle_s + measure_s``; over the last ``measure_s`` the heading change is
-    compared with ``∫ g tan Φ / v_a`` of the measured bank and airspeed. Returns the mean
-    ratio of the two turns (1 for the 3-DOF plant, whose turn is the model's).
-    """
-    ratios = []
-    n_settle = int(round(settle_s / Te))
-    n_meas = int(round(measure_s / Te))
-    for sign in (1.0, -1.0):
-        plant.reset(np.array([0.0, 0.0, 150.0]), 0.0, airspeed)
-        u = np.array([airspeed, sign * bank])
-        for _ in range(n_settle):
-            plant.step(u, Te)
-        model = turned = 0.0
-        y = plant.output()
-        for _ in range(n_meas):
-            plant.step(u, Te)
-            y1 = plant.output()
-            model += 0.5 * Te * g * (math.tan(y[5]) / y[4] + math.tan(y1[5]) / y1[4])
-            turned += math.remainder(y1[2] - y[2], 2.0 * math.pi)
-            y = y1
-        ratios.append(turned / model)
-    k = float(np.mean(ratios))
-    if not (math.isfinite(k) and 0.5 <= k <= 2.0):
-        raise ScenarioError(f"controller.turn_gain: the plant's identified turn gain {k!r} is "
-                            f"outside [0.5, 2]; give a number instead of 'identify'")
-    return k
-
-
-def identify_response_delay(plant: Plant, airspeed: float, k: float = 1.0, Te: float = 0.01,
-                            bank: float = 0.3, bank_rate: float = 0.04, max_delay: float = 1.0,
-                            g: float = 9.81) -> float:
-    """Delay of a plant's turn behind its bank command [s], under its inner loops.
-
-    The plant (give it calm air) is flown at ``airspeed`` through bank reversals at the
-    rate limit (0 → ``bank`` → −``bank`` → 0 at ``bank_rate``); the delay is the shift
-    ``d`` (a multiple of ``Te`` up to ``max_delay``) that best fits, in least squares,
-    the measured heading rate by the model's ``k g tan Φ_c(t − d) / v_a`` of the
-    commanded bank. The 6-DOF Aerosonde under its autopilot turns 0.2 s behind its
-    command (the roll loop's 0.07 s and the airframe's yaw response); the 3-DOF plant,
-    whose turn is the model's, 0.
-    """
-    ramp = bank / bank_rate
-    t = np.arange(0.0, 4.0 * ramp + 20.0, Te)
-    phi = (np.clip(bank_rate * (t - 5.0), 0.0, bank)
-           - np.clip(bank_rate * (t - 10.0 - ramp), 0.0, 2.0 * bank)
-           + np.clip(bank_rate * (t - 15.0 - 3.0 * ramp), 0.0, bank))
-    plant.reset(np.array([0.0, 0.0, 150.0]), 0.0, airspeed)
-    psi = np.empty(t.size + 1)
-    psi[0] = plant.output()[2]
-    u = np.array([airspeed, 0.0])
-    for i, p in enumerate(phi):
-        u[1] = p
-        plant.step(u, Te)
-        psi[i + 1] = plant.output()[2]
-    rate = np.diff(np.unwrap(psi)) / Te            # over each step, under the command phi[i]
-    model = k * g * np.tan(phi) / airspeed
-    n_max = int(round(max_delay / Te))
-    skip = int(round(5.0 / Te))                    # the start, wings level
-    errs = [np.mean((rate[skip + s:] - model[skip:model.size - s]) ** 2) for s in range(n_max + 1)]
-    best = int(np.argmin(errs))
-    if not math.isfinite(errs[best]):
-        raise ScenarioError("controller.response_delay_s: the plant's turn could not be "
-                            "identified (non-finite heading); give a number instead of 'identify'")
-    return best * Te
-
-
-def identify_gust_lag(plant: Plant, airspeed: float, Te: float = 0.01, gust: float = 1.0,
-                      settle_s: float = 1.0, max_lag: float = 2.0) -> float:
-    """Lag of a plant's drift behind a side gust [s], under its inner loops.
-
-    The plant (give it calm air; it is left in calm air) is flown straight north at
-    ``airspeed``, wings level; after ``settle_s`` the wind steps to ``gust`` m/s toward
-    the east (:meth:`~flatmpc.sim.plant.Plant.set_wind`). The wind the prediction model sees
-    in the vehicle's motion, ``ṗ − v_a (cos Ψ, sin Ψ)`` over each step (what the wind
-    observer differences), is compared with the step: the lag is the time it stays below
-    ``1 − e⁻¹`` of it (the time constant of a first-order answer; a multiple of ``Te``,
-    at most ``max_lag``). The 6-DOF Aerosonde weathercocks into a side gust: its nose
-    takes about 0.3 s to turn into the new relative wind, and until then the vehicle
-    neither drifts nor turns as the model of a drift ``ṗ = v_a (cos Ψ, sin Ψ) + w``
-    says; the 3-DOF plant, whose drift is the model's, answers within the step (0).
-    """
-    n_settle = int(round(settle_s / Te))
-    n_max = int(round(max_lag / Te))
-    plant.set_wind(Wind())
-    plant.reset(np.array([0.0, 0.0, 150.0]), 0.0, airspeed)
-    u = np.array([airspeed, 0.0])
-    for _ in range(n_settle):
-        plant.step(u, Te)
-    y = plant.output()
-    plant.set_wind(Wind(0.0, gust))
-    try:
-        for i in range(n_max + 1):
-            plant.step(u, Te)
-            y1 = plant.output()
-            seen = (y1[1] - y[1]) / Te - y1[4] * math.sin(y1[2])
-            if not math.isfinite(seen):
-                break
-            if seen >= (1.0 - math.exp(-1.0)) * gust:
-                return i * Te
-            y = y1
-    finally:
-        plant.set_wind(Wind())
-    raise ScenarioError(f"controller.gust_lag_s: the plant's drift did not answer a side gust "
-                        f"within {max_lag} s; give a number instead of 'identify'")
