@@ -166,7 +166,7 @@ def test_6dof_turn_gain_is_identified_and_shrinks_the_calm_floor(paper_scenario,
 @pytest.mark.slow
 def test_response_delay_is_identified_and_led(paper_scenario, paper_trajectory):
     """The Aerosonde's turn answers its bank command 0.2 s late (the roll loop and the
-    airframe's yaw response); the runner identifies it (0 for the 3-DOF plant) and the QP
+    airframe's yaw response); make_controller identifies it (0 for the 3-DOF plant) and the QP
     plans from the state that far ahead. 6-DOF in calm air, the gust lag left out: 0.120 m
     rms without the lead, 0.064 m with it. In moderate turbulence (4 m/s from the
     north-east, seed 0) with the default lead (turn delay and gust lag) ``path`` stays

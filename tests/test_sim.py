@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import numpy as np
 import pytest
@@ -270,3 +271,26 @@ def test_simulate_command_errors_are_one_line(short_scenario, capsys, monkeypatc
     assert main(["simulate", str(short_scenario), "--mode", "path"]) == 2
     err = capsys.readouterr().err
     assert "not available yet" in err and err.count("\n") == 1
+
+
+def test_simulate_starts_crabbed_into_the_plants_wind_and_allows_a_slowed_flight(paper_trajectory):
+    """A plant that knows its wind starts crabbed into it (the wind-aware flat maps at t0);
+    the default margin grows with the reference (a headwind slows the flight)."""
+    from flatmpc.control.mpc.discretize import air_relative_reference
+    from flatmpc.sim.loop import MARGIN_FRACTION, MIN_MARGIN_S
+
+    tr = paper_trajectory
+    wind = Wind.from_meteo(8.0, math.radians(225.0))
+    ctrl = TrackingMPC(tr, LIMITS, on_3dof())
+    res = simulate(tr, ctrl, UAV3DOFPlant(wind), 0.01, t_end=tr.t0 + 0.01)
+    t0 = np.array([tr.t0])
+    xw, uw = air_relative_reference(tr.system, tr.flags(t0, tr.system.q), wind.vector,
+                                    tr.state(t0))
+    x0, u0 = tr.state_input(tr.t0)
+    assert res.y[0, 2] == pytest.approx(xw[0, 2], abs=1e-12)
+    assert res.y[0, 4] == pytest.approx(uw[0, 0], abs=1e-12)
+    assert abs(res.y[0, 2] - x0[0, 2]) > 0.1          # the crab is not the track's heading
+    calm = simulate(tr, ctrl, UAV3DOFPlant(), 0.01, t_end=tr.t0 + 0.01)
+    assert calm.y[0, 2] == pytest.approx(x0[0, 2], abs=1e-12)
+    long = simulate(tr, ctrl, UAV3DOFPlant(wind), 0.5, margin_s=None).meta["t_end"]
+    assert long == pytest.approx(tr.tf + max(MIN_MARGIN_S, MARGIN_FRACTION * (tr.tf - tr.t0)))

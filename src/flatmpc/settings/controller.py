@@ -120,9 +120,9 @@ class ControllerSettings:
         (default): the steady-state Kalman filter of the position with the wind as a
         random walk driven by Dryden light turbulence at the reference's altitude and
         airspeed, against the scenario's position noise (``simulation.noise_std``),
-        resolved by the runner (:func:`~flatmpc.sim.runner.design_gust_time_constant`): 0.05 s
-        without noise, 0.098 s with 5 cm; a controller built directly, without the
-        runner, takes 0.05 s.
+        designed when the controller is made (:func:`flatmpc.make_controller`, by
+        :func:`~flatmpc.control.identify.design_gust_time_constant`): 0.05 s without noise,
+        0.098 s with 5 cm; a controller class built directly takes 0.05 s.
     gust_decay_s : float
         The prediction model's wind at stage ``k`` (starting ``t_k`` after now) is
         ``w_mean + (w_current − w_mean) e^{−t_k / gust_decay_s}``: the gust measured now,
@@ -134,31 +134,33 @@ class ControllerSettings:
     turn_gain : "identify", "estimate" or float
         The vehicle's turn-rate gain ``k`` in ``Ψ̇ = k g tan Φ / v_a``
         (:mod:`flatmpc.control.mpc.turn_gain`); the QP's bank is mapped to the command
-        ``atan(tan Φ_p / k)`` so that the vehicle turns as predicted. ``"identify"``: the
-        runner identifies ``k`` on the scenario's plant in calm air before the flight
-        (0.943 for the 6-DOF Aerosonde under its autopilot, 1 for the 3-DOF plant; a
-        controller built directly, without the runner, takes 1); ``"estimate"``: least
+        ``atan(tan Φ_p / k)`` so that the vehicle turns as predicted. ``"identify"``:
+        identified on the plant in calm air when the controller is made
+        (:func:`flatmpc.make_controller`, :func:`~flatmpc.control.identify.identify_turn_gain`:
+        0.943 for the 6-DOF Aerosonde under its autopilot, 1 for the 3-DOF plant; a
+        controller class built directly takes 1, with a warning); ``"estimate"``: least
         squares in flight (biased low, to 0.8–0.87, in moderate turbulence); a number fixes
         it; 1 is the chapter's coordinated turn (no map).
     response_delay_s : "identify" or float
         Delay of the vehicle's turn behind the bank command [s], compensated: the QP
         plans from the state predicted this far ahead (the measured airspeed and bank and
         the current wind held) against the reference as far ahead, so that its first
-        command is the one the vehicle's turn will answer. ``"identify"`` (default): the
-        runner identifies it on the scenario's plant in calm air before the flight
-        (:func:`~flatmpc.control.mpc.turn_gain.identify_response_delay`: 0.2 s for the 6-DOF
-        Aerosonde under its autopilot, 0 for the 3-DOF plant; a controller built
-        directly, without the runner, takes 0); a number ≥ 0 fixes it; 0 is the chapter's
+        command is the one the vehicle's turn will answer. ``"identify"`` (default):
+        identified on the plant in calm air when the controller is made
+        (:func:`~flatmpc.control.identify.identify_response_delay`: 0.2 s for the 6-DOF
+        Aerosonde under its autopilot, 0 for the 3-DOF plant; a controller class built
+        directly takes 0, with a warning); a number ≥ 0 fixes it; 0 is the chapter's
         instantaneous model.
     gust_lag_s : "identify" or float
         Lag of the vehicle's drift behind a side gust [s], added to the lead of
         ``response_delay_s``: the QP plans from the state ``response_delay_s +
         gust_lag_s`` ahead. A real airframe weathercocks into a side gust, so the wind the
         model's drift ``ṗ = v_a (cos Ψ, sin Ψ) + w`` sees in its motion answers a gust late,
-        and the MPC with it. ``"identify"`` (default): the runner identifies it on the
-        scenario's plant in calm air before the flight
-        (:func:`~flatmpc.control.mpc.turn_gain.identify_gust_lag`, a side-wind step: 0.3 s for
-        the 6-DOF Aerosonde, 0 for the 3-DOF plant; a controller built directly takes 0);
+        and the MPC with it. ``"identify"`` (default): identified on the
+        plant in calm air when the controller is made
+        (:func:`~flatmpc.control.identify.identify_gust_lag`, a side-wind step: 0.3 s for
+        the 6-DOF Aerosonde, 0 for the 3-DOF plant; a controller class built directly
+        takes 0, with a warning);
         a number ≥ 0 fixes it. It trades calm-air precision for turbulence: on the 6-DOF
         plant ``path`` flies 0.16 m rms in calm air where 0 flies 0.064 m, and in moderate
         turbulence 1.88 / 1.86 / 2.32 m median (calm air / 4 / 8 m/s) where 0 flies

@@ -8,17 +8,17 @@
  * static and sized at generation time: nothing is allocated, at init or after.
  *
  * The parts, each the C form of the Python module named:
- *   spline          flatmpc.planning.trajectory      B-spline z(t) and its derivatives (de Boor)
- *   sampler         flatmpc.control.mpc.reference   flags on a uniform grid, the wind-aware flat
- *                                           maps (8.36)-(8.37) with z' - w
- *   timing          flatmpc.control.mpc.reference   the wind-feasible timing sigma(tau)
- *   tables          flatmpc.control.mpc.linearization  linearization points (8.7)-(8.14), RK4
- *                                           Jacobians, Voronoi features (8.15)-(8.16),
- *                                           Riccati terminal cost
- *   estimator       flatmpc.control.wind_estimator  mean wind and current wind (alpha-beta)
- *   clock           flatmpc.control.closest_point      closest-point re-timing (8.20) and capture
- *   qp              flatmpc.control.mpc.qp          the vectors, the model and terminal blocks of
- *                                           the QP, OSQP, the fallback
+ *   spline     flatmpc.planning.trajectory        B-spline z(t) and its derivatives (de Boor)
+ *   sampler    flatmpc.control.mpc.reference      flags on a uniform grid, the wind-aware
+ *                                                 flat maps (8.36)-(8.37) with z' - w
+ *   timing     flatmpc.control.mpc.reference      the wind-feasible timing sigma(tau)
+ *   tables     flatmpc.control.mpc.linearization  linearization points (8.7)-(8.14), RK4
+ *                                                 Jacobians, Voronoi features (8.15)-(8.16),
+ *                                                 Riccati terminal cost
+ *   estimator  flatmpc.control.wind_estimator     mean wind and current wind (alpha-beta)
+ *   clock      flatmpc.control.closest_point      closest-point re-timing (8.20) and capture
+ *   qp         flatmpc.control.mpc.qp             the vectors, the model and terminal blocks
+ *                                                 of the QP, OSQP, the fallback
  */
 #include "flatmpc_controller.h"
 #include "flatmpc_data.h"

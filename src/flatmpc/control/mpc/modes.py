@@ -39,7 +39,7 @@ Default tracking problem
     16 of 0.5 s; ``prediction_dt = "auto"``), RK4, the model expanded about the
     reference (``affine = "reference"``), a **Riccati terminal cost** of the local
     linearization and an **input-rate penalty** ``S = R · (1 s)²``; on a plant whose turn
-    lags its bank command (the 6-DOF one, identified by the runner) the QP plans from the
+    lags its bank command (the 6-DOF one, identified by :func:`flatmpc.make_controller`) the QP plans from the
     state that delay ahead, plus the lag of the vehicle's drift behind a side gust
     (``response_delay_s + gust_lag_s``, :meth:`MPCController._lead`).
     ``benchmarks/bench_mpc.py --study`` prints the effect of switching each choice off;
