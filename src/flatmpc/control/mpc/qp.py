@@ -303,12 +303,24 @@ class LinearMPC:
         return 0.5 * (Pm + Pm.T)
 
     def _build(self, P0: np.ndarray) -> None:
+        """Set up the QP once: its variables, cost, constraints, the OSQP workspace and
+        the per-step buffers (:meth:`solve` then only updates values)."""
         nx, nu, N = self.n_x, self.n_u, self.N
-        nr, ns = self._rate_idx.size, self._soft_idx.size
-        ox, ou, os_ = 0, N * nx, N * nx + N * nu          # variable offsets
-        nvar = os_ + N * ns
-        self.n_var = nvar
-        # ---- cost (upper triangle) ----------------------------------------------------
+        ns = self._soft_idx.size
+        # variable offsets: states δx_1..δx_N, inputs δu_0..δu_{N−1}, slacks
+        self._ox, self._ou, self._os = 0, N * nx, N * nx + N * nu
+        self.n_var = self._os + N * ns
+        Pcsc, q = self._build_cost(P0)
+        Acsc = self._build_constraints()
+        self._setup_solver(Pcsc, q, Acsc)
+        self._allocate_work()
+
+    def _build_cost(self, P0: np.ndarray) -> tuple[sp.csc_matrix, np.ndarray]:
+        """The cost's pattern and values (upper triangle, CSC) and its linear term, with
+        the positions of the terminal and stage weights that later updates rewrite."""
+        nx, nu, N = self.n_x, self.n_u, self.N
+        ns = self._soft_idx.size
+        ox, ou, os_, nvar = self._ox, self._ou, self._os, self.n_var
         pr: list[np.ndarray] = []
         pc: list[np.ndarray] = []
         pv: list[np.ndarray] = []
@@ -380,7 +392,14 @@ class LinearMPC:
         self._q_u = q[ou:ou + N * nu].reshape(N, nu)      # view: rate-penalty linear terms
         self._has_rate_cost = bool(np.any(S > 0) or np.any(S1 > 0))
         self._has_stage_rate_cost = bool(np.any(S > 0))
-        # ---- constraints --------------------------------------------------------------
+        return Pcsc, q
+
+    def _build_constraints(self) -> sp.csc_matrix:
+        """The constraint matrix (dynamics, input box, input rates, soft state bounds) with
+        the positions of the model blocks that later updates rewrite, and its bounds."""
+        nx, nu, N = self.n_x, self.n_u, self.N
+        nr, ns = self._rate_idx.size, self._soft_idx.size
+        ox, ou, os_, nvar = self._ox, self._ou, self._os, self.n_var
         ar: list[np.ndarray] = []
         ac: list[np.ndarray] = []
         av: list[np.ndarray] = []
@@ -459,6 +478,10 @@ class LinearMPC:
             self._u[self._r_lo] = _INF
             self._l[self._r_pos] = 0.0
             self._u[self._r_pos] = _INF
+        return Acsc
+
+    def _setup_solver(self, Pcsc: sp.csc_matrix, q: np.ndarray, Acsc: sp.csc_matrix) -> None:
+        """OSQP set up once on the problem (later steps only update it)."""
         self._solver = osqp.OSQP()
         self._last_res: Any = None
         try:
@@ -468,7 +491,10 @@ class LinearMPC:
             raise SolverError(f"OSQP setup failed: {e}") from None
         #: OSQP's step size ρ as set up (its adaptive ρ moves it; :meth:`reset` restores it)
         self._rho0 = self._rho()
-        # per-step work buffers (no allocation of matrices in the hot path)
+
+    def _allocate_work(self) -> None:
+        """Per-step work buffers and views, so that no step allocates a matrix."""
+        nx, nu, N = self.n_x, self.n_u, self.N
         self._A = np.full((N, nx, nx), np.nan)
         self._B = np.full((N, nx, nu), np.nan)
         self._AB = np.zeros((N, nx, nx + nu))
