@@ -100,6 +100,9 @@ def _check_supported(scenario: Scenario, mode: str) -> None:
         if got != want:
             raise ScenarioError(f"controller.{field}: the C export supports {want!r} only, "
                                 f"got {got!r}")
+    if c.qp_solver != "osqp":
+        raise ScenarioError(f"controller.qp_solver: the C export generates OSQP's solver; it "
+                            f"supports 'osqp' only, got {c.qp_solver!r}")
     if c.terminal not in ("riccati", "none"):
         raise ScenarioError(f"controller.terminal: the C export supports 'riccati' or 'none', "
                             f"got {c.terminal!r}")

@@ -178,6 +178,14 @@ class ControllerSettings:
         on the 3-DOF paper case, where it converges in 2–9 iterations, 1 is the fastest
         (C: 14.4 µs against 37.0 µs median, 2026-12-15); ``benchmarks/bench_codegen.py``
         measures both.
+    qp_solver : {"osqp", "daqp"}
+        The QP's solver. ``"osqp"`` (default): OSQP's ADMM on the sparse QP, to its
+        tolerances (``osqp_*``), warm-started; every mode and the C export. ``"daqp"``:
+        DAQP's dual active-set method on the QP condensed to the inputs
+        (:mod:`flatmpc.control.mpc.condensed`), exact at termination and warm-started
+        from the last working set; the ``tracking``, ``path`` and ``speed-linear`` modes
+        in Python (``speed``'s α search and the C export need OSQP's iterates and
+        sources, and refuse it).
     osqp_max_iter : int
         OSQP's iteration limit per QP, >= 1 (the exported C controller uses the same); it
         bounds the step's worst case. At the limit the last iterate is applied
@@ -221,6 +229,7 @@ class ControllerSettings:
     wind_tol: float = 0.5
     osqp_check_termination: int = 10
     osqp_max_iter: int = 150
+    qp_solver: str = "osqp"
 
     def __post_init__(self) -> None:
         number("controller.Te", self.Te, lo=0.0, lo_open=True)
@@ -295,6 +304,9 @@ class ControllerSettings:
         number("controller.wind_tol", self.wind_tol, lo=0.0)
         integer("controller.osqp_check_termination", self.osqp_check_termination, lo=1)
         integer("controller.osqp_max_iter", self.osqp_max_iter, lo=1)
+        if self.qp_solver not in ("osqp", "daqp"):
+            raise ScenarioError(f"controller.qp_solver: expected 'osqp' or 'daqp', got "
+                                f"{self.qp_solver!r}")
         tg = self.turn_gain
         if tg not in ("identify", "estimate"):
             if isinstance(tg, bool) or not isinstance(tg, (int, float)) or not 0.5 <= tg <= 2.0:

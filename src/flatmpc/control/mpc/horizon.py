@@ -153,7 +153,7 @@ class Problem:
                          angle_states=self.angle_states, steps_per_stage=h / self.Te,
                          rate_penalty=s.rate_penalty,
                          coupled_states=((0, 1),) if self.path_frame else (),
-                         osqp_settings=self.osqp_settings)
+                         osqp_settings=self.osqp_settings, qp_solver=s.qp_solver)
 
 
 class Models:

@@ -1,8 +1,12 @@
-"""The QP core of every MPC mode: a sparse OSQP linear MPC with a time-varying affine model.
+"""The QP core of every MPC mode: a linear MPC with a time-varying affine model, described
+once as a sparse QP and solved by OSQP or, condensed, by DAQP.
 
 :class:`LinearMPC` is set up once; each call to :meth:`LinearMPC.solve` only updates the
 bounds (and the matrix values when the model or the terminal weight changed),
-warm-starts from the previous solution and solves. :meth:`LinearMPC.objective` evaluates
+warm-starts from the previous solution and solves. The solver is ``qp_solver``: OSQP on
+the sparse QP below, or DAQP on the same QP condensed to its inputs
+(:class:`~flatmpc.control.mpc.condensed.CondensedQP`, built from the very matrices
+given to OSQP). :meth:`LinearMPC.objective` evaluates
 the QP's own cost for a plan, which the ``speed`` mode's α search compares.
 
 Decision variables are deviations from the reference, ``δx_k = x_k − x_k^ref``
@@ -26,7 +30,8 @@ clipped into the box), so the QP is always feasible.
 
 Fallback
 --------
-At OSQP's iteration limit (``max_iter``, which bounds the step's worst-case time) its
+A failed DAQP solve (its exit flag names why) takes the fallback below. At OSQP's
+iteration limit (``max_iter``, which bounds the step's worst-case time) its
 last iterate is applied if finite (:attr:`SolverStatus.MAX_ITER`, counted in
 :attr:`LinearMPC.status_counts`): ADMM's iterate after hundreds of iterations is close to
 the optimum and, projected onto the bounds like every command, is a better command than
@@ -50,9 +55,10 @@ import osqp
 import scipy.sparse as sp
 
 from flatmpc.control.base import SolverStatus
+from flatmpc.control.mpc.condensed import CondensedQP
 from flatmpc.errors import ScenarioError, SolverError
 
-__all__ = ["DEFAULT_OSQP", "LinearMPC", "MPCSolution", "SOLVED_STATUSES"]
+__all__ = ["DEFAULT_OSQP", "LinearMPC", "MPCSolution", "QP_SOLVERS", "SOLVED_STATUSES"]
 
 
 #: OSQP settings used unless overridden (deviation variables: absolute tolerances in m, rad).
@@ -75,6 +81,10 @@ _INF = 1e30         # OSQP's infinity
 _MAX_ITER = int(osqp.SolverStatus.OSQP_MAX_ITER_REACHED)
 _OK = (_SOLVED, int(osqp.SolverStatus.OSQP_SOLVED_INACCURATE), _MAX_ITER)
 _TWO_PI = 2.0 * np.pi
+
+#: The QP solvers: OSQP on the sparse QP, DAQP on the condensed one
+#: (:mod:`flatmpc.control.mpc.condensed`).
+QP_SOLVERS = ("osqp", "daqp")
 
 #: :class:`~flatmpc.control.base.SolverStatus` codes of a plan computed by OSQP (usable).
 SOLVED_STATUSES = (SolverStatus.OK, SolverStatus.INACCURATE, SolverStatus.MAX_ITER)
@@ -229,7 +239,7 @@ class LinearMPC:
                  slack_quad: float = 1.0, angle_states: tuple[int, ...] = (),
                  steps_per_stage: Any = 1.0, rate_penalty: str = "deviation",
                  coupled_states: tuple[tuple[int, int], ...] = (),
-                 osqp_settings: dict[str, Any] | None = None) -> None:
+                 osqp_settings: dict[str, Any] | None = None, qp_solver: str = "osqp") -> None:
         for name, v, lo in (("n_x", n_x, 1), ("n_u", n_u, 1), ("horizon", horizon, 1)):
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
                 raise ScenarioError(f"{name}: expected an integer >= {lo}, got {v!r}")
@@ -288,6 +298,10 @@ class LinearMPC:
         settings = dict(DEFAULT_OSQP)
         settings.update(osqp_settings or {})
         self._settings = settings
+        if qp_solver not in QP_SOLVERS:
+            raise ScenarioError(f"controller.qp_solver: expected one of {', '.join(QP_SOLVERS)}, "
+                                f"got {qp_solver!r}")
+        self.qp_solver = qp_solver
         self._build(P0)
         self.failures = 0
         self.status_counts: dict[int, int] = {}
@@ -481,7 +495,16 @@ class LinearMPC:
         return Acsc
 
     def _setup_solver(self, Pcsc: sp.csc_matrix, q: np.ndarray, Acsc: sp.csc_matrix) -> None:
-        """OSQP set up once on the problem (later steps only update it)."""
+        """The solver set up once on the problem (later steps only update it): OSQP on
+        the sparse QP, or DAQP on the QP condensed from it (``qp_solver``)."""
+        self._condensed: CondensedQP | None = None
+        if self.qp_solver == "daqp":
+            self._solver = None
+            self._last_res = None
+            self._condensed = CondensedQP(Pcsc, q, Acsc, self._l, self._u, self.N * self.n_x,
+                                          self._r_dyn)
+            self._rho0 = 0.0
+            return
         self._solver = osqp.OSQP()
         self._last_res: Any = None
         try:
@@ -546,6 +569,9 @@ class LinearMPC:
         adaptive ρ had reached in the run before."""
         self._plan: np.ndarray | None = None
         self._since = 0
+        if self._condensed is not None:
+            self._condensed.cold_start()
+            return
         self._solver.warm_start(x=np.zeros(self.n_var), y=np.zeros(self.n_con))
         if self._rho() != self._rho0:
             self._solver.update_settings(rho=self._rho0)
@@ -808,6 +834,7 @@ class LinearMPC:
 
     def _solution(self, caller: str) -> tuple[np.ndarray, np.ndarray]:
         """OSQP's last primal and dual iterate ``(x, y)`` as views (not to be written)."""
+        self._osqp_only(caller)
         core = getattr(self._solver, "_solver", None)
         if core is not None and hasattr(core, "solution"):
             return np.asarray(core.solution.x), np.asarray(core.solution.y)
@@ -831,10 +858,16 @@ class LinearMPC:
         """The zero iterate (what a failed solve leaves as the next warm start)."""
         return np.zeros(self.n_var), np.zeros(self.n_con)
 
+    def _osqp_only(self, caller: str) -> None:
+        if self._condensed is not None:
+            raise SolverError(f"{caller}: OSQP's iterates, not available with "
+                              f"controller.qp_solver = 'daqp'")
+
     def warm_start(self, x: np.ndarray, y: np.ndarray) -> None:
         """Start OSQP's next solve from ``(x, y)`` (an :meth:`iterate` of this QP): for
         a caller that solves several nearby problems per step (the ``speed`` mode's probes
         each start from the same point, not from the previous probe's solution)."""
+        self._osqp_only("warm_start")
         self._solver.warm_start(x=x, y=y)
 
     def _osqp_update(self, q: np.ndarray | None, Px: np.ndarray | None, Ax: np.ndarray | None) -> None:
@@ -843,6 +876,10 @@ class LinearMPC:
         ``l, u`` hold no infinities (they are capped at ±1e30, OSQP's infinity, at set-up),
         so the extension's update is called directly when available.
         """
+        if self._condensed is not None:
+            self._condensed.update(q=self._q if q is None else q, Px=Px, Ax=Ax, l=self._l,
+                                   u=self._u)
+            return
         core = getattr(self._solver, "_solver", None)
         if core is not None and hasattr(core, "update_data_vec"):
             core.update_data_vec(q=q, l=self._l, u=self._u)
@@ -861,6 +898,9 @@ class LinearMPC:
         Calls the extension object directly when available (the Python wrapper's result
         namespace costs about as much as the solve itself on these small problems).
         """
+        if self._condensed is not None:
+            flag, z, iters, text = self._condensed.solve()
+            return (_SOLVED if flag > 0 else -1), z, iters, "" if flag > 0 else text
         core = getattr(self._solver, "_solver", None)
         if core is not None and hasattr(core, "solution"):
             core.solve()
@@ -891,6 +931,9 @@ class LinearMPC:
             dxs[k + 1] = self._A[k] @ dxs[k] + self._B[k] @ du[k] + self._cres[k]
         xs = x_ref + dxs
         # the warm start of a failed solve is not trusted
-        self._solver.warm_start(x=np.zeros(self.n_var), y=np.zeros(self.n_con))
+        if self._condensed is not None:
+            self._condensed.cold_start()
+        else:
+            self._solver.warm_start(x=np.zeros(self.n_var), y=np.zeros(self.n_con))
         return MPCSolution(us, xs, status, time.perf_counter() - t_start, iters, stxt or "failed")
 
