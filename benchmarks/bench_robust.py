@@ -26,7 +26,7 @@ not 3, whose median was one flight's.
 ``--set`` changes a field of the scenario's ``[controller]`` for every flight, e.g.
 ``--set tracking_retime=2`` or ``--set osqp_max_iter=100`` (the value is read as a
 number, an integer where it has no decimal point, or as a tuple of numbers with commas:
-``--set Q=10,300,0.1``). ``--noise`` adds measurement noise to the 6-DOF
+``--set Q=10,300,0.1``; a word is a string: ``--set qp_solver=daqp``). ``--noise`` adds measurement noise to the 6-DOF
 flights (their class is then named "..., noise").
 
 Besides the modes of ``flatmpc simulate``, ``--modes`` takes ``speed-gradient``: the
@@ -274,7 +274,10 @@ def main() -> None:
             nums = tuple(int(v) if v.strip().lstrip("+-").isdigit() else float(v)
                          for v in val.split(","))     # "100" an integer, "0.5" a number
         except ValueError:
-            ap.error(f"--set {key}: expected a number or numbers with commas, got {val!r}")
+            if not val.isidentifier():
+                ap.error(f"--set {key}: expected a number, numbers with commas or a word, "
+                         f"got {val!r}")
+            nums = (val,)                               # a word: qp_solver=daqp
         controller[key] = nums[0] if len(nums) == 1 else nums
     # --set and --noise are checked once here, on the settings every flight starts from
     from flatmpc.errors import FlatMPCError, ScenarioError

@@ -42,6 +42,12 @@ DAQP_EXIT = {1: "solved", 2: "solved (soft)", -1: "infeasible", -2: "cycling",
 _BIG = 1e30
 
 
+def _dense_positions(M: sp.csc_matrix) -> np.ndarray:
+    """Row-major positions in the dense ``M`` of the entries of ``M.data`` (CSC order)."""
+    cols = np.repeat(np.arange(M.shape[1]), np.diff(M.indptr))
+    return M.indices * M.shape[1] + cols
+
+
 class CondensedQP:
     """A QP in OSQP's form whose first rows are equalities eliminating some variables,
     condensed and solved by DAQP.
@@ -76,8 +82,11 @@ class CondensedQP:
         n, m = P.shape[0], A.shape[0]
         self.n, self.m, self.n_elim = n, m, int(n_elim)
         self.n_free = n - self.n_elim
-        self._P_ind = (P.indices.copy(), P.indptr.copy())
-        self._A_ind = (A.indices.copy(), A.indptr.copy())
+        # where each stored value of P and A goes in their dense forms (row-major)
+        self._P_lin = _dense_positions(P)
+        self._A_lin = _dense_positions(A)
+        self._Pd = np.zeros((n, n))
+        self._Ad = np.zeros((m, n))
         rows = np.arange(m)
         eq = rows[eq_rows]
         if eq.size != self.n_elim:
@@ -135,11 +144,12 @@ class CondensedQP:
     def _condense(self, Px: np.ndarray | None, Ax: np.ndarray | None) -> None:
         ne = self.n_elim
         if Px is not None:
-            Pu = sp.csc_matrix((np.array(Px, float), *self._P_ind), shape=(self.n, self.n))
-            Pd = Pu.toarray()
+            Pd = self._Pd
+            Pd.flat[self._P_lin] = Px                   # the upper triangle
             self._P = Pd + Pd.T - np.diag(np.diag(Pd))
         if Ax is not None:
-            Ad = sp.csc_matrix((np.array(Ax, float), *self._A_ind), shape=(self.m, self.n)).toarray()
+            Ad = self._Ad
+            Ad.flat[self._A_lin] = Ax
             E = Ad[self._eq]
             Ex, Ew = E[:, :ne], E[:, ne:]
             # E_x is block lower-bidiagonal with identity blocks: triangular
