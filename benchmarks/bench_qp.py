@@ -1,7 +1,7 @@
 """The QP solvers side by side: OSQP on the sparse QP against DAQP on the condensed one.
 
 Run: ``python benchmarks/bench_qp.py [--quick]``. Flies the paper reference in the
-``tracking``, ``path`` and ``speed-linear`` modes with ``controller.qp_solver = "osqp"``
+``tracking``, ``path``, ``speed`` and ``speed-linear`` modes with ``controller.qp_solver = "osqp"``
 and ``"daqp"``: on the 3-DOF plant under 5 m/s from the east, and on the 6-DOF plant
 under 8 m/s from 45° in moderate turbulence (seed 3). Prints per flight the median and
 p99 of the step's optimisation time (``SimResult.solve_s``, the QP with its set-up of the
@@ -22,7 +22,7 @@ from threadpoolctl import threadpool_limits
 import flatmpc as fm
 
 CASES = (("3dof", 5.0, 90.0, "none"), ("6dof", 8.0, 45.0, "moderate"))
-MODES = ("tracking", "path", "speed-linear")
+MODES = ("tracking", "path", "speed", "speed-linear")
 SOLVERS = ("osqp", "daqp")
 
 

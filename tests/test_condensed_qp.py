@@ -17,6 +17,8 @@ TIGHT_OSQP = {"eps_abs": 1e-10, "eps_rel": 1e-10, "max_iter": 200_000, "polishin
               "check_termination": 1}
 #: Plans of the two solvers agree to this (inputs, states in their units).
 TOL_PLAN = 1e-6
+#: Their multipliers (in the QP's scaled units, of order 1e-2 to 1) agree to this.
+TOL_DUAL = 1e-6
 
 
 def _pair(**kw):
@@ -52,6 +54,8 @@ def test_condensed_daqp_solves_the_qp_osqp_solves(seed):
     np.testing.assert_allclose(a.x, b.x, atol=TOL_PLAN)
     assert dq.objective(a, x_ref, u_ref, u_prev) == pytest.approx(
         oq.objective(b, x_ref, u_ref, u_prev), rel=1e-8, abs=1e-10)
+    # the full QP's multipliers (dynamics rows recovered from the eliminated states)
+    np.testing.assert_allclose(dq.iterate()[1], oq.iterate()[1], atol=TOL_DUAL)
 
 
 def test_active_limits_and_soft_state_bounds_are_the_same(seed=11):
@@ -88,11 +92,35 @@ def test_a_flight_with_daqp_is_the_flight_with_an_exact_osqp(paper_scenario, pap
     assert m.path_error_rms_m == pytest.approx(m_ref.path_error_rms_m, rel=0.02)
 
 
+@pytest.mark.slow
+@pytest.mark.parametrize("search", ["probes", "gradient"])
+def test_the_speed_search_flies_on_daqp(paper_scenario, paper_trajectory, search):
+    """The α search's probes and its envelope-theorem gradient (the QP's multipliers)
+    work on DAQP as on OSQP: the same flight to a fraction of its error."""
+    from flatmpc.control.mpc import PathSettings, SpeedMPC
+    from tests._model import on_3dof
+
+    wind = fm.Wind(0.0, -5.0)
+    out = {}
+    for solver in ("daqp", "osqp"):
+        s = dataclasses.replace(on_3dof(paper_scenario.controller), qp_solver=solver)
+        if solver == "osqp":
+            s = dataclasses.replace(s, osqp_max_iter=100_000, osqp_check_termination=1)
+        ctrl = SpeedMPC(paper_trajectory, paper_scenario.limits, s,
+                        path=PathSettings(alpha_search=search))
+        res = fm.simulate(paper_trajectory, ctrl, fm.UAV3DOFPlant(wind), s.Te,
+                          t_end=paper_trajectory.t0 + 40.0)
+        out[solver] = (res, fm.compute_metrics(res, paper_trajectory, paper_scenario.limits))
+    (rd, md), (ro, mo) = out["daqp"], out["osqp"]
+    assert md.solver_failures == 0 and np.all(np.isfinite(rd.alpha))
+    n = min(rd.t.size, ro.t.size)
+    assert np.abs(rd.alpha[:n] - ro.alpha[:n]).max() < 1e-2
+    assert md.path_error_rms_m == pytest.approx(mo.path_error_rms_m, rel=0.05, abs=1e-3)
+
+
 def test_settings_that_need_osqp_refuse_daqp(paper_scenario, paper_trajectory, tmp_path):
     sc = paper_scenario.with_(controller=dataclasses.replace(paper_scenario.controller,
                                                              qp_solver="daqp"))
-    with pytest.raises(ScenarioError, match="controller.qp_solver: the speed mode"):
-        fm.make_controller("speed", sc, paper_trajectory)
     from flatmpc.codegen import generate
 
     with pytest.raises(ScenarioError, match="controller.qp_solver: the C export"):

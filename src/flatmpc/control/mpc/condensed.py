@@ -122,6 +122,8 @@ class CondensedQP:
         self._f = np.empty(self.n_free)
         self._shift = np.empty(ng)
         self._model: Any = None
+        self._z = np.zeros(n)
+        self._lam = np.zeros(self.n_free)
         self._new_matrices = False
         self.iterations = 0
         self.update(q=q, Px=P.data, Ax=A.data, l=l, u=u)
@@ -204,7 +206,24 @@ class CondensedQP:
         z = np.empty(self.n)
         z[:ne] = self._T @ e + self._S @ w
         z[ne:] = w
+        self._z, self._lam = z, np.asarray(info["lam"], float)
         return int(flag), z, self.iterations, DAQP_EXIT.get(int(flag), "solved")
+
+    def duals(self) -> np.ndarray:
+        """The multipliers ``y (m,)`` of the full QP's rows at the last solution, in OSQP's
+        convention (``Pz + q + Aᵀy = 0``, ``y > 0`` where an upper bound is active).
+
+        A row kept by the condensation keeps its multiplier (DAQP's convention is the
+        same); the eliminated equalities' follow from stationarity in the eliminated
+        variables, ``ν = −Tᵀ((Pz + q)_x + C_xᵀ y_C)``."""
+        ne, nf = self.n_elim, self.n_free
+        y = np.zeros(self.m)
+        y[self._bound_rows] = self._lam[:nf][self._bound_vars]
+        yc = self._lam[nf:]
+        y[self._gen_rows] = yc
+        g = (self._P @ self._z)[:ne] + self._q[:ne] + self._Cx.T @ yc
+        y[self._eq] = -self._T.T @ g
+        return y
 
     def cold_start(self) -> None:
         """Forget the working set (the next solve starts with no constraint active)."""

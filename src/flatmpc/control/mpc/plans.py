@@ -150,10 +150,6 @@ class SpeedSearch(PlanStrategy):
 
     def __init__(self, problem: Problem, path: Any) -> None:
         super().__init__(problem, path)
-        if problem.settings.qp_solver != "osqp":
-            raise ScenarioError(f"controller.qp_solver: the speed mode's α search warm-starts "
-                                f"OSQP's iterates; it needs 'osqp', got "
-                                f"{problem.settings.qp_solver!r}")
         self.evaluations = 0
         self._cost: float | None = math.nan
         self._cost_of: tuple[Any, ...] = ()

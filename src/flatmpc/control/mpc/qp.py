@@ -833,8 +833,10 @@ class LinearMPC:
         return (0.5 * Jr - float(y @ (b1 - b0)) / self._scale) / eps
 
     def _solution(self, caller: str) -> tuple[np.ndarray, np.ndarray]:
-        """OSQP's last primal and dual iterate ``(x, y)`` as views (not to be written)."""
-        self._osqp_only(caller)
+        """The solver's last primal and dual iterate ``(x, y)`` (OSQP's as views, not to
+        be written; DAQP's solution and the full QP's multipliers)."""
+        if self._condensed is not None:
+            return self._condensed._z, self._condensed.duals()
         core = getattr(self._solver, "_solver", None)
         if core is not None and hasattr(core, "solution"):
             return np.asarray(core.solution.x), np.asarray(core.solution.y)
@@ -843,7 +845,7 @@ class LinearMPC:
         return np.asarray(self._last_res.x), np.asarray(self._last_res.y)
 
     def iterate(self) -> tuple[np.ndarray, np.ndarray]:
-        """Copies of OSQP's last primal and dual iterate ``(x, y)`` (after a solve)."""
+        """Copies of the solver's last primal and dual iterate ``(x, y)`` (after a solve)."""
         x, y = self._solution("iterate")
         return np.array(x, float), np.array(y, float)
 
@@ -858,16 +860,14 @@ class LinearMPC:
         """The zero iterate (what a failed solve leaves as the next warm start)."""
         return np.zeros(self.n_var), np.zeros(self.n_con)
 
-    def _osqp_only(self, caller: str) -> None:
-        if self._condensed is not None:
-            raise SolverError(f"{caller}: OSQP's iterates, not available with "
-                              f"controller.qp_solver = 'daqp'")
-
     def warm_start(self, x: np.ndarray, y: np.ndarray) -> None:
         """Start OSQP's next solve from ``(x, y)`` (an :meth:`iterate` of this QP): for
         a caller that solves several nearby problems per step (the ``speed`` mode's probes
-        each start from the same point, not from the previous probe's solution)."""
-        self._osqp_only("warm_start")
+        each start from the same point, not from the previous probe's solution). DAQP
+        starts from its last working set whatever is given (an active-set method is exact
+        from any start; the start only changes its iteration count)."""
+        if self._condensed is not None:
+            return
         self._solver.warm_start(x=x, y=y)
 
     def _osqp_update(self, q: np.ndarray | None, Px: np.ndarray | None, Ax: np.ndarray | None) -> None:
