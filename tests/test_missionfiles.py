@@ -70,14 +70,17 @@ def test_amsl_frame_subtracts_the_home_altitude_and_terrain_is_named():
 
 
 def test_loiters_are_waypoints_through_their_centres():
-    mf = parse_plan(plan_data([item(c, n, e) for c, (n, e) in zip((17, 18, 19), LOOP)]
-                              + [item(31, 0, 0, 50)]))
+    """The loiters are points through their centres; NAV_LOITER_UNLIM holds there, so the
+    mission ends at it (the autopilot never leaves it)."""
+    mf = parse_plan(plan_data([item(c, n, e) for c, (n, e) in zip((18, 19, 31), LOOP)]
+                              + [item(17, 0, 0, 50), item(16, 300, 300)]))
     assert len(mf.waypoints) == 4
     w = mf.warning()
     assert "loiters flown as waypoints through their centres" in w
     for c in ("NAV_LOITER_UNLIM (17)", "NAV_LOITER_TURNS (18)", "NAV_LOITER_TIME (19)",
               "NAV_LOITER_TO_ALT (31)"):
         assert c in w
+    assert "not flown after NAV_LOITER_UNLIM (17): NAV_WAYPOINT (16) at mission.items[4]" in w
 
 
 def test_takeoff_without_a_position_sets_the_start_altitude():
@@ -167,13 +170,13 @@ def test_survey_is_flown_through_its_stored_items():
 
 def test_unsupported_items_are_named_in_one_line():
     items = [do(530, 0, 2), item(22, None, alt=50), do(178, 0, 22)] + \
-            [item(16, n, e, 60) for n, e in LOOP] + [do(183, 9, 1500), do(177, 1, 3), item(19, 0, 0, 60)]
+            [item(16, n, e, 60) for n, e in LOOP] + [do(183, 9, 1500), do(112, 5), item(19, 0, 0, 60)]
     mf = parse_plan(plan_data(items), "/tmp/x/survey.plan")
     assert len(mf.notes) == 2
     w = mf.warning()
     assert "\n" not in w
     assert w == ("survey.plan: not flown: SET_CAMERA_MODE (530) at mission.items[0], "
-                 "DO_SET_SERVO (183) at mission.items[6], DO_JUMP (177) at mission.items[7]; "
+                 "DO_SET_SERVO (183) at mission.items[6], CONDITION_DELAY (112) at mission.items[7]; "
                  "loiters flown as waypoints through their centres (no circles): "
                  "NAV_LOITER_TIME (19) at mission.items[8]")
 
@@ -226,7 +229,7 @@ def test_malformed_plans_name_the_item():
     bad[1] = {**good[1], "params": [0, 0, 0, 0, 123.0, 8.0, 50]}
     _err(plan_data(bad), "mission.items[1]: params[4]: expected a latitude in [-90, 90], got 123.0")
     bad[1] = {**good[1], "params": [0, 0, 0, 0, 47.0, 8.0, None]}
-    _err(plan_data(bad), "mission.items[1]: params[6]: expected a finite altitude, got nan")
+    _err(plan_data(bad), "mission.items[1]: params[6]: expected an altitude, got null")
     bad[1] = {**good[1], "frame": 1}
     _err(plan_data(bad), "mission.items[1]: frame 1 (LOCAL_NED) is not supported for NAV_WAYPOINT (16)")
     bad[1] = {**good[1], "command": "16"}
@@ -247,8 +250,6 @@ def test_malformed_wpl_names_the_line():
     _err("QGC WPL 120\n" + home, "line 1: expected the header 'QGC WPL 110'", "m.waypoints")
     _err(f"QGC WPL 110\n{home}\n1\t0\t3\t16\t0\t0\t0\t47.01\t8.0\t50\t1",
          "line 3: expected 12 fields", "m.waypoints")
-    _err(f"QGC WPL 110\n{home}\n2\t0\t3\t16\t0\t0\t0\t0\t47.01\t8.0\t50\t1",
-         "line 3: expected item index 1, got 2", "m.waypoints")
     _err(f"QGC WPL 110\n{home}\n1\t0\t3\t16\t0\t0\t0\t0\tabc\t8.0\t50\t1",
          "line 3: expected integers and numbers", "m.waypoints")
     _err("QGC WPL 110\n", "no home row", "m.waypoints")

@@ -18,11 +18,29 @@ Formats
     header, then one tab-separated row per item, ``index current frame command p1 p2 p3
     p4 lat lon alt autocontinue``; row 0 is the home position.
 
+Both are read as the autopilots' own tools read them: ``#`` comment lines and blank lines
+in WPL are skipped and a non-sequential index is renumbered in file order (pymavlink);
+``//`` and ``/* */`` comments in a ``.plan`` are skipped (MAVSDK); an item whose
+``params[6]`` is null takes its ``Altitude`` in its ``AltitudeMode`` (QGroundControl
+writes null where it could not compute the AMSL altitude of its "calculated above
+terrain" mode 3, which is then taken as relative to home, like frame 10). Commands are
+named by MAVLink's names, from pymavlink's definitions (:func:`command_name`).
+
 What is flown
 -------------
-- NAV_WAYPOINT (16) and NAV_SPLINE_WAYPOINT (82) are waypoints; the loiters
-  NAV_LOITER_UNLIM (17), NAV_LOITER_TURNS (18), NAV_LOITER_TIME (19) and NAV_LOITER_TO_ALT
-  (31) are waypoints through their centre (the circles are not flown; the warning says so).
+- NAV_WAYPOINT (16), NAV_SPLINE_WAYPOINT (82) and NAV_ARC_WAYPOINT (36, to its end
+  point) are waypoints; the loiters NAV_LOITER_UNLIM (17), NAV_LOITER_TURNS (18),
+  NAV_LOITER_TIME (19) and NAV_LOITER_TO_ALT (31) are waypoints through their centre (the
+  circles are not flown; the warning says so). NAV_LOITER_UNLIM ends the mission (the
+  autopilot holds there). A navigation item at 0°, 0° is ArduPilot's "here": the point
+  before it (or home), with a warning.
+- NAV_VTOL_TAKEOFF (84) and NAV_VTOL_LAND (85) read as NAV_TAKEOFF and NAV_LAND;
+  DO_LAND_START (189) marks a place and flies nothing (no warning).
+- DO_JUMP (177) is unrolled: ``param1`` is the target's sequence number (a WPL row, a
+  ``.plan`` item's ``doJumpId``), ``param2`` the repeat count (−1: forever); the mission
+  is cut at :data:`MAX_UNROLLED_ITEMS` items, with a warning.
+- A waypoint farther than :data:`MAX_DISTANCE_FROM_HOME_M` from home is an error naming
+  its item (a mistyped or antipodal point); one below the home altitude is a warning.
 - The mission **starts in flight**, as a fixed-wing mission does once it is airborne: at
   the home position, at the altitude of NAV_TAKEOFF (22) (or, without a takeoff, of the
   first waypoint), heading toward the first waypoint. A takeoff item with a position of
@@ -38,8 +56,8 @@ What is flown
   :attr:`MissionFile.cruise_speed`. The planner flies one cruise speed: with several, the
   one commanded over the longest part of the mission's path (ties: the earlier); the
   others are named in the warning.
-- Every other command (camera, servo, jump, delay, ROI, ...) is not flown and named in
-  the warning.
+- Every other command (camera, servo, delay, ROI, ...) is not flown and named in the
+  warning.
 
 Altitudes
 ---------
@@ -63,8 +81,10 @@ the later one's altitude); the warning names them. Every problem of a malformed 
 
 from __future__ import annotations
 
+import functools
 import json
 import math
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -76,8 +96,8 @@ from flatmpc.errors import ScenarioError
 from flatmpc.geo import Origin, to_local
 
 __all__ = ["MissionFile", "read_mission_file", "parse_plan", "parse_wpl", "MISSION_SUFFIXES",
-           "MERGE_RADIUS_M", "COMMAND_NAMES", "plan_from_trajectory", "write_plan",
-           "EXPORT_SPACING_M"]
+           "MERGE_RADIUS_M", "COMMAND_NAMES", "command_name", "plan_from_trajectory",
+           "write_plan", "EXPORT_SPACING_M", "MAX_DISTANCE_FROM_HOME_M", "MAX_UNROLLED_ITEMS"]
 
 #: File name endings read as mission files (anything else is a TOML scenario).
 MISSION_SUFFIXES = (".plan", ".waypoints", ".txt")
@@ -87,7 +107,8 @@ MISSION_SUFFIXES = (".plan", ".waypoints", ".txt")
 #: fixed-wing cannot fly a leg this short.
 MERGE_RADIUS_M = 10.0
 
-#: MAVLink MAV_CMD numbers → names, for the warnings and errors.
+#: MAVLink MAV_CMD numbers → names where pymavlink's definitions cannot be read (the
+#: messages take pymavlink's, :func:`command_name`).
 COMMAND_NAMES = {
     16: "NAV_WAYPOINT", 17: "NAV_LOITER_UNLIM", 18: "NAV_LOITER_TURNS", 19: "NAV_LOITER_TIME",
     20: "NAV_RETURN_TO_LAUNCH", 21: "NAV_LAND", 22: "NAV_TAKEOFF", 30: "NAV_CONTINUE_AND_CHANGE_ALT",
@@ -102,9 +123,17 @@ COMMAND_NAMES = {
     2500: "VIDEO_START_CAPTURE", 2501: "VIDEO_STOP_CAPTURE", 3000: "DO_VTOL_TRANSITION",
 }
 
-_WAYPOINTS = {16, 82}
+_WAYPOINTS = {16, 82, 36}          # NAV_WAYPOINT, NAV_SPLINE_WAYPOINT, NAV_ARC_WAYPOINT
 _LOITERS = {17, 18, 19, 31}
 _TAKEOFF, _RTL, _LAND, _SPEED = 22, 20, 21, 178
+_VTOL_TAKEOFF, _VTOL_LAND, _LAND_START, _JUMP, _LOITER_UNLIM = 84, 85, 189, 177, 17
+#: Items that mark a place in the mission and fly nothing themselves (no note).
+_MARKERS = {_LAND_START}
+#: A waypoint farther than this from home is refused [m] (an antipodal or mistyped point).
+MAX_DISTANCE_FROM_HOME_M = 200_000.0
+#: DO_JUMP is unrolled up to this many mission items in all (a jump repeated forever, or
+#: a very long loop, is cut there, with a warning).
+MAX_UNROLLED_ITEMS = 5000
 _FRAMES_AMSL = {0, 5}
 _FRAMES_RELATIVE = {3, 6}
 _FRAMES_TERRAIN = {10, 11}
@@ -114,8 +143,27 @@ _FRAME_NAMES = {0: "GLOBAL", 1: "LOCAL_NED", 2: "MISSION", 3: "GLOBAL_RELATIVE_A
                 11: "GLOBAL_TERRAIN_ALT_INT"}
 
 
+@functools.lru_cache(maxsize=1)
+def _mavlink_commands() -> dict[int, str]:
+    """MAV_CMD number → name from pymavlink's ArduPilot dialect (which includes the common
+    set), without the ``MAV_CMD_`` prefix."""
+    try:
+        from pymavlink.dialects.v20 import ardupilotmega
+    except ImportError:                                  # pragma: no cover
+        return dict(COMMAND_NAMES)
+    return {int(k): e.name.removeprefix("MAV_CMD_") for k, e in ardupilotmega.enums["MAV_CMD"].items()
+            if not e.name.endswith("ENUM_END")}
+
+
+def command_name(c: int) -> str:
+    """The MAVLink name of MAV_CMD ``c`` (``"NAV_WAYPOINT"``), or ``"MAV_CMD <c>"`` for a
+    number MAVLink does not define."""
+    return _mavlink_commands().get(c) or COMMAND_NAMES.get(c) or f"MAV_CMD {c}"
+
+
 def _cmd(c: int) -> str:
-    return f"{COMMAND_NAMES.get(c, 'command')} ({c})"
+    name = command_name(c)
+    return name if name.startswith("MAV_CMD ") else f"{name} ({c})"
 
 
 @dataclass(frozen=True)
@@ -163,6 +211,9 @@ class _Item:
     command: int
     frame: int
     params: tuple[float, ...]   # seven, NaN for null
+    seq: int = -1               # the mission sequence number (DO_JUMP's target)
+    alt_mode: int | None = None  # a .plan item's AltitudeMode
+    alt: float = math.nan       # and its Altitude (for params[6] null)
 
 
 # --------------------------------------------------------------------------- reading
@@ -196,7 +247,7 @@ def read_mission_file(path: str | Path, origin: Origin | None = None) -> Mission
         raise ScenarioError(f"{src}: not a UTF-8 text file") from None
     if p.suffix.lower() == ".plan":
         try:
-            data = json.loads(text)
+            data = json.loads(_strip_json_comments(text))
         except json.JSONDecodeError as e:
             raise ScenarioError(f"{src}: not valid JSON ({e.msg} at line {e.lineno} "
                                 f"column {e.colno})") from None
@@ -212,8 +263,11 @@ def parse_plan(data: Any, source: str = "<plan>", origin: Origin | None = None) 
             got = data.get("fileType") if isinstance(data, Mapping) else type(data).__name__
             raise ScenarioError(f"fileType: expected 'Plan' (a QGroundControl plan), got {got!r}")
         mission = data.get("mission")
+        if mission is None:
+            raise ScenarioError("the plan has no mission (no 'mission' object): nothing to fly")
         if not isinstance(mission, Mapping):
-            raise ScenarioError(f"mission: expected an object, got {mission!r}")
+            raise ScenarioError(f"mission: expected an object with 'items' and "
+                                f"'plannedHomePosition', got {type(mission).__name__}")
         home_v = mission.get("plannedHomePosition")
         if not isinstance(home_v, list) or len(home_v) != 3:
             raise ScenarioError(f"mission.plannedHomePosition: expected [lat, lon, alt], got {home_v!r}")
@@ -229,7 +283,7 @@ def parse_plan(data: Any, source: str = "<plan>", origin: Origin | None = None) 
                 raise ScenarioError(f"{where}: expected an object, got {it!r}")
             kind = it.get("type")
             if kind == "SimpleItem":
-                items.append(_simple(where, it))
+                items.append(_simple(where, it, len(items) + 1))
             elif kind == "ComplexItem":
                 ts = it.get("TransectStyleComplexItem")
                 sub = ts.get("Items") if isinstance(ts, Mapping) else None
@@ -244,7 +298,7 @@ def parse_plan(data: Any, source: str = "<plan>", origin: Origin | None = None) 
                     w2 = f"{where}.TransectStyleComplexItem.Items[{j}]"
                     if not isinstance(s, Mapping) or s.get("type", "SimpleItem") != "SimpleItem":
                         raise ScenarioError(f"{w2}: expected a SimpleItem, got {s!r}"[:300])
-                    items.append(_simple(w2, s))
+                    items.append(_simple(w2, s, len(items) + 1))
             else:
                 raise ScenarioError(f"{where}.type: expected 'SimpleItem' or 'ComplexItem', got {kind!r}")
         return _build(source, home, origin, items, notes)
@@ -257,11 +311,12 @@ def parse_wpl(text: str, source: str = "<waypoints>", origin: Origin | None = No
     name = Path(source).name
     try:
         lines = [(k + 1, ln.strip()) for k, ln in enumerate(text.splitlines())]
-        lines = [(k, ln) for k, ln in lines if ln]
+        lines = [(k, ln) for k, ln in lines if ln and not ln.startswith("#")]   # as pymavlink
         if not lines or lines[0][1].split() != ["QGC", "WPL", "110"]:
             first = lines[0][1][:40] if lines else ""
             raise ScenarioError(f"line 1: expected the header 'QGC WPL 110', got {first!r}")
         rows: list[tuple[str, int, int, tuple[float, ...]]] = []
+        notes = _Notes()
         for k, ln in lines[1:]:
             f = ln.split()
             where = f"line {k}"
@@ -273,15 +328,16 @@ def parse_wpl(text: str, source: str = "<waypoints>", origin: Origin | None = No
                 vals = tuple(float(v) for v in f[4:11])
             except ValueError:
                 raise ScenarioError(f"{where}: expected integers and numbers, got {ln!r}"[:300]) from None
-            if idx != len(rows):
-                raise ScenarioError(f"{where}: expected item index {len(rows)}, got {idx}")
-            rows.append((f"row {idx}", frame, command, vals))
+            if idx != len(rows):        # pymavlink renumbers the items in file order
+                notes.add("items renumbered in file order (as pymavlink reads them)",
+                          f"{where} (index {idx}, read as row {len(rows)})")
+            rows.append((f"row {len(rows)}", frame, command, vals))
         if not rows:
             raise ScenarioError("no home row (row 0) and no mission items")
         hw, _, _, hp = rows[0]
         home = _home(hw, hp[4], hp[5], hp[6])
-        items = [_Item(w, c, fr, p) for w, fr, c, p in rows[1:]]
-        return _build(source, home, origin, items, _Notes())
+        items = [_Item(w, c, fr, p, seq) for seq, (w, fr, c, p) in enumerate(rows[1:], start=1)]
+        return _build(source, home, origin, items, notes)
     except ScenarioError as e:
         raise ScenarioError(f"{name}: {e}") from None
 
@@ -298,7 +354,16 @@ def _home(where: str, lat: Any, lon: Any, alt: Any) -> Origin:
         raise ScenarioError(f"{where}: {str(e).removeprefix('origin.')}") from None
 
 
-def _simple(where: str, it: Mapping[str, Any]) -> _Item:
+def _strip_json_comments(text: str) -> str:
+    """``text`` without ``//`` and ``/* */`` comments outside strings (PX4's and MAVSDK's
+    plans carry them; MAVSDK's JSON reader accepts them)."""
+    if "/" not in text:
+        return text
+    return re.sub(r'("(?:\\.|[^"\\])*")|//[^\n]*|/\*.*?\*/',
+                  lambda m: m.group(1) or "", text, flags=re.S)
+
+
+def _simple(where: str, it: Mapping[str, Any], seq: int = -1) -> _Item:
     cmd, frame, params = it.get("command"), it.get("frame", 2), it.get("params")
     if isinstance(cmd, bool) or not isinstance(cmd, int):
         raise ScenarioError(f"{where}.command: expected a MAV_CMD number, got {cmd!r}")
@@ -314,7 +379,14 @@ def _simple(where: str, it: Mapping[str, Any]) -> _Item:
             raise ScenarioError(f"{where}.params[{k}]: expected a number or null, got {v!r}")
         else:
             vals.append(float(v))
-    return _Item(where, cmd, frame, tuple(vals))
+    jid = it.get("doJumpId")
+    if isinstance(jid, int) and not isinstance(jid, bool):
+        seq = jid
+    mode, alt = it.get("AltitudeMode"), it.get("Altitude")
+    return _Item(where, cmd, frame, tuple(vals), seq,
+                 mode if isinstance(mode, int) and not isinstance(mode, bool) else None,
+                 float(alt) if isinstance(alt, (int, float)) and not isinstance(alt, bool)
+                 else math.nan)
 
 
 # --------------------------------------------------------------------------- building
@@ -341,8 +413,21 @@ def _short(wheres: Sequence[str], n: int = 6) -> str:
 
 def _altitude(it: _Item, alt: float, home: Origin, notes: _Notes) -> float:
     """Altitude AMSL [m] of ``alt`` given in the frame of ``it`` (see the module notes)."""
+    if not math.isfinite(alt) and it.alt_mode is not None and math.isfinite(it.alt):
+        # QGroundControl leaves params[6] null where it could not compute an AMSL
+        # altitude from terrain data: its own "Altitude" in the item's AltitudeMode
+        if it.alt_mode == 2:
+            return it.alt
+        if it.alt_mode in (3, 4):
+            notes.add("terrain-relative altitudes (QGroundControl's AltitudeMode 3/4, no "
+                      "terrain data in the file) taken as relative to home", _cmd(it.command),
+                      it.where)
+            return home.alt_m + it.alt
+        if it.alt_mode == 1:
+            return home.alt_m + it.alt
     if not math.isfinite(alt):
-        raise ScenarioError(f"{it.where}: params[6]: expected a finite altitude, got {alt}")
+        what = "null" if math.isnan(alt) else f"{alt}"
+        raise ScenarioError(f"{it.where}: params[6]: expected an altitude, got {what}")
     if it.frame in _FRAMES_AMSL:
         return alt
     if it.frame in _FRAMES_TERRAIN:
@@ -365,6 +450,45 @@ def _position(it: _Item, home: Origin, notes: _Notes) -> tuple[float, float, flo
     return lat, lon, _altitude(it, alt, home, notes)
 
 
+def _unroll(items: list[_Item], notes: _Notes) -> list[_Item]:
+    """The items in the order flown, DO_JUMPs unrolled: a jump (``param1`` the target's
+    sequence number, ``param2`` the repeat count, −1 forever) sends the mission back to
+    its target that many times, then on; a repeated item is named with its pass. At most
+    :data:`MAX_UNROLLED_ITEMS` items (the rest is cut, with a note)."""
+    if not any(it.command == _JUMP for it in items):
+        return items
+    index = {it.seq: k for k, it in enumerate(items) if it.seq >= 0}
+    left: dict[int, int] = {}
+    passes: dict[int, int] = {}
+    out: list[_Item] = []
+    pc = 0
+    while pc < len(items):
+        it = items[pc]
+        if it.command == _JUMP:
+            target, repeat = it.params[0], it.params[1]
+            if not (math.isfinite(target) and int(target) in index):
+                raise ScenarioError(f"{it.where}: {_cmd(_JUMP)} to item {target:g}: no such "
+                                    f"item in the mission")
+            if not math.isfinite(repeat) or repeat < -1:
+                raise ScenarioError(f"{it.where}: {_cmd(_JUMP)}: expected a repeat count >= 0 "
+                                    f"or -1 (forever), got {repeat:g}")
+            n = left.setdefault(pc, int(repeat))
+            if n != 0:
+                left[pc] = n - 1 if n > 0 else n
+                pc = index[int(target)]
+                continue
+            pc += 1
+            continue
+        k = passes[pc] = passes.get(pc, 0) + 1
+        out.append(it if k == 1 else _Item(f"{it.where} (pass {k})", it.command, it.frame,
+                                          it.params, it.seq, it.alt_mode, it.alt))
+        if len(out) >= MAX_UNROLLED_ITEMS:
+            notes.add("mission cut", f"DO_JUMP unrolled to {MAX_UNROLLED_ITEMS} items")
+            break
+        pc += 1
+    return out
+
+
 def _has_position(it: _Item) -> bool:
     lat, lon = it.params[4:6]
     return math.isfinite(lat) and math.isfinite(lon) and not (lat == 0 and lon == 0)
@@ -378,17 +502,32 @@ def _build(source: str, home: Origin, origin: Origin | None, items: list[_Item],
     takeoff_alt: float | None = None              # AMSL
     speeds: list[tuple[int, float, str]] = []     # (waypoints read before it, speed, where)
     end: str | None = None
-    for it in items:
+    for it in _unroll(items, notes):
         c = it.command
+        if c == _VTOL_TAKEOFF:
+            c = _TAKEOFF                    # a VTOL's takeoff reads as a takeoff
+        elif c == _VTOL_LAND:
+            c = _LAND
         if end is not None:
-            notes.add(f"not flown after {end}", _cmd(c), it.where)
+            notes.add(f"not flown after {end}", _cmd(it.command), it.where)
             continue
         if c in _WAYPOINTS or c in _LOITERS:
-            geo.append(_position(it, home, notes))
+            if not _has_position(it) and it.params[4] == 0 and it.params[5] == 0:
+                # ArduPilot: a navigation item at 0°, 0° is "here", where the vehicle is
+                lat, lon = (geo[-1][0], geo[-1][1]) if geo else (home.lat_deg, home.lon_deg)
+                geo.append((lat, lon, _altitude(it, it.params[6], home, notes)))
+                notes.add("items at 0°, 0° flown at the point before (ArduPilot's 'here')",
+                          _cmd(c), it.where)
+            else:
+                geo.append(_position(it, home, notes))
             labels.append(it.where)
             if c in _LOITERS:
                 notes.add("loiters flown as waypoints through their centres (no circles)",
                           _cmd(c), it.where)
+            if c == _LOITER_UNLIM:
+                end = _cmd(c)               # the autopilot holds there: the mission ends
+        elif c in _MARKERS:
+            continue
         elif c == _TAKEOFF:
             first = not geo
             if _has_position(it):
@@ -428,6 +567,15 @@ def _build(source: str, home: Origin, origin: Origin | None, items: list[_Item],
         raise ScenarioError("mission.items: no waypoint to fly (expected NAV_WAYPOINT, a loiter, "
                             "NAV_TAKEOFF with a position, or NAV_LAND)")
     g = np.array(geo, float)
+    far = _distance_from(home, g[:, 0], g[:, 1])
+    k = int(np.argmax(far))
+    if far[k] > MAX_DISTANCE_FROM_HOME_M:
+        raise ScenarioError(f"{labels[k]}: the waypoint at {g[k, 0]:.6f}°, {g[k, 1]:.6f}° is "
+                            f"{far[k] / 1e3:.0f} km from home; expected every waypoint within "
+                            f"{MAX_DISTANCE_FROM_HOME_M / 1e3:.0f} km")
+    for j in np.flatnonzero(g[:, 2] < home.alt_m):
+        notes.add("waypoints below the home altitude", f"{labels[j]} at "
+                  f"{g[j, 2] - home.alt_m:.0f} m")
     n, e, up = to_local(frame, g[:, 0], g[:, 1], g[:, 2])
     hn, he, _ = to_local(frame, home.lat_deg, home.lon_deg, home.alt_m)
     start_alt = (takeoff_alt if takeoff_alt is not None else g[0, 2]) - frame.alt_m
@@ -438,6 +586,15 @@ def _build(source: str, home: Origin, origin: Origin | None, items: list[_Item],
                             f"home position: nothing to fly")
     cruise = _cruise_speed(start, pts, first_leg, speeds, notes)
     return MissionFile(source, home, frame, start, pts, tuple(kept), cruise, tuple(notes.lines()))
+
+
+def _distance_from(home: Origin, lat: np.ndarray, lon: np.ndarray) -> np.ndarray:
+    """Great-circle distance [m] of points from ``home`` (haversine on the mean Earth
+    radius: a guard, not a survey)."""
+    p1, p2 = math.radians(home.lat_deg), np.radians(lat)
+    dl = np.radians(lon) - math.radians(home.lon_deg)
+    h = np.sin((p2 - p1) / 2) ** 2 + math.cos(p1) * np.cos(p2) * np.sin(dl / 2) ** 2
+    return 2.0 * 6_371_008.8 * np.arcsin(np.sqrt(np.clip(h, 0.0, 1.0)))
 
 
 def _merge(start: np.ndarray, pts: np.ndarray, labels: list[str],
