@@ -126,7 +126,9 @@ def test_waypoints_below_home_are_said():
 
 
 def test_vtol_items_read_as_takeoff_and_land_and_land_start_is_a_marker():
-    mf = parse_wpl(wpl(row(1, 84, None, None, alt=40), row(2, 16, *LOOP[0]),
+    """A VTOL takeoff climbs where the vehicle stands: its position fields (ArduPilot's
+    own test missions leave garbage there) are not read."""
+    mf = parse_wpl(wpl(row(1, 84, 9e6, 3e6, alt=40), row(2, 16, *LOOP[0]),
                        row(3, 189), row(4, 16, *LOOP[1]), row(5, 85, *LOOP[2], alt=0)),
                    "v.waypoints")
     assert mf.start[2] == pytest.approx(40.0)
@@ -146,9 +148,14 @@ def test_do_jump_is_unrolled_with_its_repeat_count():
         parse_wpl(wpl(row(1, 16, *LOOP[0]), row(2, 177, p=(9, 1, 0, 0))), "k.waypoints")
 
 
-def test_a_jump_forever_is_cut_and_said():
-    rows = [row(1, 16, *LOOP[0]), row(2, 16, *LOOP[1]), row(3, 177, p=(1, -1, 0, 0))]
+def test_a_jump_forever_flies_its_loop_twice_and_a_long_one_is_cut():
+    rows = [row(1, 16, *LOOP[0]), row(2, 16, *LOOP[1]), row(3, 177, p=(1, -1, 0, 0)),
+            row(4, 16, *LOOP[2])]
     mf = parse_wpl(wpl(*rows), "forever.waypoints")
+    assert len(mf.waypoints) == 2 * 2 + 1
+    assert "DO_JUMP repeated forever: its loop flown twice: DO_JUMP (177) at row 3" in mf.warning()
+    rows = [row(1, 16, *LOOP[0]), row(2, 16, *LOOP[1]), row(3, 177, p=(1, 10_000, 0, 0))]
+    mf = parse_wpl(wpl(*rows), "long.waypoints")
     assert len(mf.waypoints) == MAX_UNROLLED_ITEMS
     assert f"DO_JUMP unrolled to {MAX_UNROLLED_ITEMS} items" in mf.warning()
 

@@ -34,11 +34,13 @@ What is flown
   circles are not flown; the warning says so). NAV_LOITER_UNLIM ends the mission (the
   autopilot holds there). A navigation item at 0°, 0° is ArduPilot's "here": the point
   before it (or home), with a warning.
-- NAV_VTOL_TAKEOFF (84) and NAV_VTOL_LAND (85) read as NAV_TAKEOFF and NAV_LAND;
-  DO_LAND_START (189) marks a place and flies nothing (no warning).
+- NAV_VTOL_TAKEOFF (84) reads as NAV_TAKEOFF without a position (a VTOL climbs where it
+  stands; ArduPilot ignores the item's latitude and longitude), NAV_VTOL_LAND (85) as
+  NAV_LAND; DO_LAND_START (189) marks a place and flies nothing (no warning).
 - DO_JUMP (177) is unrolled: ``param1`` is the target's sequence number (a WPL row, a
-  ``.plan`` item's ``doJumpId``), ``param2`` the repeat count (−1: forever); the mission
-  is cut at :data:`MAX_UNROLLED_ITEMS` items, with a warning.
+  ``.plan`` item's ``doJumpId``), ``param2`` the repeat count; a jump repeated forever
+  (−1) flies its loop twice; the mission is cut at :data:`MAX_UNROLLED_ITEMS` items; each
+  with a warning.
 - A waypoint farther than :data:`MAX_DISTANCE_FROM_HOME_M` from home is an error naming
   its item (a mistyped or antipodal point); one below the home altitude is a warning.
 - The mission **starts in flight**, as a fixed-wing mission does once it is airborne: at
@@ -131,9 +133,9 @@ _VTOL_TAKEOFF, _VTOL_LAND, _LAND_START, _JUMP, _LOITER_UNLIM = 84, 85, 189, 177,
 _MARKERS = {_LAND_START}
 #: A waypoint farther than this from home is refused [m] (an antipodal or mistyped point).
 MAX_DISTANCE_FROM_HOME_M = 200_000.0
-#: DO_JUMP is unrolled up to this many mission items in all (a jump repeated forever, or
-#: a very long loop, is cut there, with a warning).
-MAX_UNROLLED_ITEMS = 5000
+#: DO_JUMP is unrolled up to this many mission items in all (a very long loop is cut
+#: there, with a warning); a jump repeated forever flies its loop once more.
+MAX_UNROLLED_ITEMS = 1000
 _FRAMES_AMSL = {0, 5}
 _FRAMES_RELATIVE = {3, 6}
 _FRAMES_TERRAIN = {10, 11}
@@ -452,9 +454,11 @@ def _position(it: _Item, home: Origin, notes: _Notes) -> tuple[float, float, flo
 
 def _unroll(items: list[_Item], notes: _Notes) -> list[_Item]:
     """The items in the order flown, DO_JUMPs unrolled: a jump (``param1`` the target's
-    sequence number, ``param2`` the repeat count, −1 forever) sends the mission back to
-    its target that many times, then on; a repeated item is named with its pass. At most
-    :data:`MAX_UNROLLED_ITEMS` items (the rest is cut, with a note)."""
+    sequence number, ``param2`` the repeat count) sends the mission back to its target
+    that many times, then on; a jump repeated forever (−1) once (the loop flown twice,
+    with a note: an autopilot would circle on until told otherwise); a repeated item is
+    named with its pass. At most :data:`MAX_UNROLLED_ITEMS` items (the rest is cut, with
+    a note)."""
     if not any(it.command == _JUMP for it in items):
         return items
     index = {it.seq: k for k, it in enumerate(items) if it.seq >= 0}
@@ -472,9 +476,11 @@ def _unroll(items: list[_Item], notes: _Notes) -> list[_Item]:
             if not math.isfinite(repeat) or repeat < -1:
                 raise ScenarioError(f"{it.where}: {_cmd(_JUMP)}: expected a repeat count >= 0 "
                                     f"or -1 (forever), got {repeat:g}")
-            n = left.setdefault(pc, int(repeat))
+            if repeat == -1 and pc not in left:
+                notes.add("DO_JUMP repeated forever: its loop flown twice", _cmd(_JUMP), it.where)
+            n = left.setdefault(pc, 1 if repeat == -1 else int(repeat))
             if n != 0:
-                left[pc] = n - 1 if n > 0 else n
+                left[pc] = n - 1
                 pc = index[int(target)]
                 continue
             pc += 1
@@ -505,7 +511,11 @@ def _build(source: str, home: Origin, origin: Origin | None, items: list[_Item],
     for it in _unroll(items, notes):
         c = it.command
         if c == _VTOL_TAKEOFF:
-            c = _TAKEOFF                    # a VTOL's takeoff reads as a takeoff
+            # a VTOL takes off vertically where it stands: a takeoff to the item's altitude
+            # (ArduPilot does not read its latitude and longitude)
+            c = _TAKEOFF
+            it = _Item(it.where, c, it.frame, (*it.params[:4], 0.0, 0.0, it.params[6]),
+                       it.seq, it.alt_mode, it.alt)
         elif c == _VTOL_LAND:
             c = _LAND
         if end is not None:
