@@ -168,3 +168,32 @@ def test_arc_waypoint_is_flown_to_its_end_and_commands_have_mavlink_names():
     assert command_name(84) == "NAV_VTOL_TAKEOFF"
     assert "MAV_CMD 116 at row 3" in mf.warning()
     assert "command (" not in mf.warning()
+
+
+# --------------------------------------------------------------------------- corpus
+DATA = __import__("pathlib").Path(__file__).resolve().parent / "data"
+
+#: tests/data/: files written to the formats' documentation, with what each must give:
+#: (waypoints, start altitude, phrases of the warning).
+CORPUS = {
+    "circuit-jump.waypoints": (11, 60.0, ("ArduPilot's 'here'", "(pass 3)")),
+    "renumbered.waypoints": (4, 100.0, ("items renumbered in file order",)),
+    "terrain-commented.plan": (4, 50.0, ("AltitudeMode 3/4", "NAV_LOITER_TO_ALT (31)")),
+}
+
+
+@pytest.mark.parametrize("name", sorted(CORPUS))
+def test_the_corpus_loads_as_its_formats_say(name):
+    from flatmpc.formats.scenario_file import load_scenario
+
+    n, start_alt, phrases = CORPUS[name]
+    sc = load_scenario(str(DATA / name))
+    assert len(sc.mission.waypoints) == n
+    assert sc.mission.start[2] == pytest.approx(start_alt)
+    assert len(sc.warnings) == 1 and sc.warnings[0].startswith(f"{name}: ")
+    for ph in phrases:
+        assert ph in sc.warnings[0]
+
+
+def test_the_corpus_is_all_tested():
+    assert sorted(p.name for p in DATA.iterdir()) == sorted(CORPUS)
