@@ -278,3 +278,35 @@ def test_loosening_a_limit_never_breaks_a_planned_mission(mission, limits):
     except InfeasibleTrajectoryError:
         return
     assert plan(mission, loose).report.ok
+
+
+def test_the_sparse_planner_plans_what_the_dense_one_plans(monkeypatch):
+    """Above ``_DENSE_MAX`` unknowns the planner's matrices are sparse (memory linear in the
+    mission's size). Forced either way on one survey, both verify and agree."""
+    from flatmpc.planning import planner as P
+
+    mission = shapes.lawnmower(lanes=6)
+    monkeypatch.setattr(P, "_DENSE_MAX", 10**9)
+    dense = plan(mission)
+    monkeypatch.setattr(P, "_DENSE_MAX", 0)
+    sparse = plan(mission)
+    assert dense.report.ok and sparse.report.ok
+    assert sparse.trajectory.tf == pytest.approx(dense.trajectory.tf, rel=1e-9)
+    t = np.linspace(dense.trajectory.t0, dense.trajectory.tf, 500)
+    np.testing.assert_allclose(sparse.trajectory.flat(t)[0], dense.trajectory.flat(t)[0], atol=1e-5)
+
+
+@pytest.mark.slow
+def test_a_thousand_waypoints_plan_in_bounded_memory():
+    """A 1000-waypoint mission (a 27 km random walk) plans and verifies; its peak memory
+    stays far below a dense problem's (the dense derivative bases alone would be ~2 GB)."""
+    import tracemalloc
+
+    tracemalloc.start()
+    try:
+        p = plan(shapes.random_walk(1000))
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert p.report.ok
+    assert peak < 600e6

@@ -7,7 +7,13 @@ import pytest
 from scipy.integrate import quad
 from scipy.interpolate import BSpline
 
-from flatmpc.planning.spline import basis_matrix, clamped_knots, derivative_gram
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from flatmpc.planning.spline import basis_matrix, clamped_knots, derivative_gram, design_matrix
+
+#: The sparse basis equals the dense one to this, relative to the largest entry.
+TOL_SPARSE = 1e-12
 
 
 def test_clamped_knots_structure():
@@ -51,3 +57,20 @@ def test_planned_spline_is_c4_at_its_knots(paper_trajectory):
         jump = np.abs(d(knots + eps) - d(knots - eps)).max()
         scale = np.abs(d(np.linspace(spl.t[0], spl.t[-1], 500))).max()
         assert jump <= 1e-4 * scale + 1e-9, (nu, jump, scale)
+
+
+@settings(max_examples=60, deadline=None)
+@given(degree=st.integers(3, 7), seed=st.integers(0, 2**32 - 1),
+       segments=st.integers(1, 12), interior=st.integers(0, 3), nu=st.integers(0, 3))
+def test_sparse_design_matrix_equals_the_dense_basis(degree, seed, segments, interior, nu):
+    """Every derivative order, at random times and at both ends of the domain."""
+    rng = np.random.default_rng(seed)
+    knots = clamped_knots(np.cumsum(rng.uniform(0.2, 6.0, segments + 1)), degree, interior)
+    t = np.concatenate([[knots[0], knots[-1]], rng.uniform(knots[0], knots[-1], 200)])
+    dense = basis_matrix(knots, degree, t, nu)
+    sparse = design_matrix(knots, degree, t, nu)
+    assert sparse.shape == dense.shape
+    assert np.abs(sparse.toarray() - dense).max() <= TOL_SPARSE * max(1.0, np.abs(dense).max())
+    assert sparse.nnz <= t.size * (degree + 1)          # banded: linear in the size
+    g, gs = derivative_gram(knots, degree, 3), derivative_gram(knots, degree, 3, sparse=True)
+    assert np.abs(gs.toarray() - g).max() <= TOL_SPARSE * np.abs(g).max()

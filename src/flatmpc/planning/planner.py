@@ -55,6 +55,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -69,7 +70,7 @@ from flatmpc.errors import InfeasibleTrajectoryError, ScenarioError
 from flatmpc.settings.limits import Limits
 from flatmpc.models.uav3dof import G, UAV3DOF
 from flatmpc.settings.scenario import Mission, PlannerSettings, Scenario
-from flatmpc.planning.spline import basis_matrix, clamped_knots, derivative_gram
+from flatmpc.planning.spline import basis_matrix, clamped_knots, derivative_gram, design_matrix
 from flatmpc.planning.trajectory import Trajectory
 from flatmpc.planning.verification import CONSTRAINTS, UNITS, VerificationReport, verify
 
@@ -158,15 +159,18 @@ class _SplineQP:
         tg = np.concatenate([np.linspace(a, b, _COLLOCATION_PER_SPAN, endpoint=False)
                              for a, b in zip(spans[:-1], spans[1:])] + [spans[-1:]])
         self.tg = tg
+        # dense matrices for small problems (lower overhead), sparse beyond: every basis
+        # row touches degree+1 coefficients, so memory and work stay linear in the size
+        self.sparse = 2 * self.n_c > _DENSE_MAX
         # derivative bases 1..3 (the limits need ż, z̈, z⃛; positions are equality rows)
-        self.D = {nu: basis_matrix(self.knots, degree, tg, nu) for nu in (1, 2, 3)}
-        # banded: each row touches degree+1 coefficients; sparse keeps the cost linear in
-        # the number of waypoints
-        pattern = sp.csr_matrix((np.abs(self.D[1]) + np.abs(self.D[2]) + np.abs(self.D[3])) > 0)
+        basis = design_matrix if self.sparse else basis_matrix
+        self.D = {nu: basis(self.knots, degree, tg, nu) for nu in (1, 2, 3)}
+        absum = abs(self.D[1]) + abs(self.D[2]) + abs(self.D[3])
+        pattern = sp.csr_matrix(absum > 0)
         pattern.sort_indices()
         r, cidx = pattern.nonzero()
         self.pcount = np.diff(pattern.indptr)
-        self.pvals = {nu: self.D[nu][r, cidx] for nu in (1, 2, 3)}
+        self.pvals = {nu: np.asarray(self.D[nu][r, cidx]).ravel() for nu in (1, 2, 3)}
         nnz = r.size
         X = sp.csr_matrix((np.arange(1, nnz + 1, dtype=float), pattern.indices, pattern.indptr),
                           shape=pattern.shape)
@@ -181,30 +185,32 @@ class _SplineQP:
         # last waypoint are pinned at t0 and tf; the intermediate waypoints' times are
         # free (see :meth:`solve`), their rows are rebuilt at every iteration.
         t0, tf = times[0], times[-1]
-        E = [basis_matrix(self.knots, degree, [t0, tf], 0),
-             basis_matrix(self.knots, degree, [t0], 1),
-             basis_matrix(self.knots, degree, [t0, tf], 2),
-             basis_matrix(self.knots, degree, [t0, tf], 3)]
+        def rows_at(ts: list[float], nu: int) -> np.ndarray:
+            if self.sparse:
+                return design_matrix(self.knots, degree, ts, nu).toarray()
+            return basis_matrix(self.knots, degree, ts, nu)
+
+        E = [rows_at([t0, tf], 0), rows_at([t0], 1), rows_at([t0, tf], 2), rows_at([t0, tf], 3)]
         self.E = np.vstack(E)
         # rows: start, last waypoint, ż(t0), z̈(t0), z̈(tf), z⃛(t0), z⃛(tf)
         self.e_rhs = np.vstack([points[0], points[-1], start_flags[0], start_flags[1], np.zeros(2),
                                 start_flags[2], np.zeros(2)])
         self.w_free = points[1:-1]
         self.degree = degree
-        H1 = derivative_gram(self.knots, degree, 3)
+        H1 = derivative_gram(self.knots, degree, 3, sparse=self.sparse)
         self.H1 = H1
         n_c = self.n_c
-        self.Hj = np.zeros((2 * n_c, 2 * n_c))
-        self.Hj[:n_c, :n_c] = H1
-        self.Hj[n_c:, n_c:] = H1
         m_e = self.E.shape[0]
         E2 = np.zeros((2 * m_e, 2 * n_c))
         E2[:m_e, :n_c] = self.E
         E2[m_e:, n_c:] = self.E
         self.E2 = sp.csr_matrix(E2)
-        self.Hj_s = sp.csr_matrix(self.Hj)
-        # dense KKT for small problems (lower overhead), sparse beyond
-        self.sparse = 2 * n_c > _DENSE_MAX
+        if self.sparse:
+            self.Hj_s = sp.block_diag([H1, H1], format="csr")
+        else:
+            self.Hj = np.zeros((2 * n_c, 2 * n_c))
+            self.Hj[:n_c, :n_c] = H1
+            self.Hj[n_c:, n_c:] = H1
         self.beq = np.concatenate([self.e_rhs[:, 0], self.e_rhs[:, 1]])
         self.dt_g = np.gradient(tg)
         m = margin
@@ -226,10 +232,25 @@ class _SplineQP:
     def unconstrained(self, times: np.ndarray) -> np.ndarray:
         """Minimum-jerk interpolant at the waypoint times ``times``, coefficients (n_c, 2)."""
         n = self.n_c
+        rhs = np.vstack([np.zeros((n, 2)), self.e_rhs, self.w_free])
+        if self.sparse:
+            E = sp.vstack([sp.csr_matrix(self.E), self.waypoint_rows(times)], format="csr")
+            K = sp.bmat([[self.H1, E.T], [E, None]], format="csc")
+            try:
+                with warnings.catch_warnings():
+                    warnings.simplefilter("error", spla.MatrixRankWarning)
+                    sol = spla.splu(K).solve(rhs)
+                if np.all(np.isfinite(sol)):
+                    return sol[:n]
+            except (RuntimeError, spla.MatrixRankWarning):
+                pass
+            # a singular KKT (too few waypoints for the jerk's null space): least squares
+            sol = np.column_stack([spla.lsqr(K, rhs[:, j], atol=1e-14, btol=1e-14,
+                                             iter_lim=20 * K.shape[0])[0] for j in range(2)])
+            return sol[:n]
         E = np.vstack([self.E, self.waypoint_rows(times).toarray()])
         m = E.shape[0]
         K = np.block([[self.H1, E.T], [E, np.zeros((m, m))]])
-        rhs = np.vstack([np.zeros((n, 2)), self.e_rhs, self.w_free])
         sol = np.linalg.lstsq(K, rhs, rcond=None)[0]
         return sol[:n]
 
