@@ -197,3 +197,22 @@ def test_the_corpus_loads_as_its_formats_say(name):
 
 def test_the_corpus_is_all_tested():
     assert sorted(p.name for p in DATA.iterdir()) == sorted(CORPUS)
+
+
+def test_the_planners_refusals_name_the_files_items(tmp_path):
+    """A climb the leg cannot hold is named by the file's rows, not by a merged, 0-based
+    index; a mission without a file keeps "waypoint k"."""
+    import flatmpc as fm
+
+    path = tmp_path / "steep.waypoints"
+    path.write_text(wpl("# a 300 m climb over 300 m", row(1, 16, *LOOP[0], alt=100),
+                        row(2, 16, 600.0, 300.0, alt=400), row(3, 16, *LOOP[2], alt=400)))
+    sc = fm.load_scenario(str(path))
+    assert sc.mission.labels == ("row 1", "row 2", "row 3")
+    with pytest.raises(fm.InfeasibleTrajectoryError, match=r"from row 1 to row 2 needs"):
+        fm.plan_scenario(sc)
+    bare = fm.Mission(sc.mission.start, sc.mission.waypoints)
+    with pytest.raises(fm.InfeasibleTrajectoryError, match=r"from waypoint 0 to waypoint 1 needs"):
+        fm.plan(bare)
+    with pytest.raises(ScenarioError, match="mission.labels: expected 3 names"):
+        fm.Mission(sc.mission.start, sc.mission.waypoints, labels=("row 1",))

@@ -72,7 +72,8 @@ def _file_mission(m: Mapping[str, Any], base_dir: Path | None) -> tuple[Mission,
         mf = read_mission_file(path, given)
     except ScenarioError as e:
         raise ScenarioError(f"mission.file: {e}") from None
-    return Mission(mf.start, mf.waypoints, m.get("start_heading"), m.get("start_airspeed")), mf
+    return Mission(mf.start, mf.waypoints, m.get("start_heading"), m.get("start_airspeed"),
+                   mf.labels), mf
 
 
 def _file_cruise_speed(mf: Any, limits: Limits) -> tuple[float | None, str | None]:
@@ -243,7 +244,7 @@ def _from_mission_file(path: Path, spec: str) -> Scenario:
     speed, note = _file_cruise_speed(mf, limits)
     notes = list(mf.notes) + ([note] if note else [])
     warnings = (f"{path.name}: {'; '.join(notes)}",) if notes else ()
-    return Scenario(path.stem, Mission(mf.start, mf.waypoints), limits,
+    return Scenario(path.stem, Mission(mf.start, mf.waypoints, labels=mf.labels), limits,
                     planner=PlannerSettings(cruise_speed=speed), source=spec, origin=mf.origin,
                     warnings=warnings)
 

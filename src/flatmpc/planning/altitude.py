@@ -113,9 +113,9 @@ def vertical_spec(mission: Mission, limits: Limits, chord: np.ndarray,
     for i in np.flatnonzero(need > _CLIMB_DETOUR * chord):
         dh = alts[i + 1] - alts[i]
         name, rate = ("climb_rate", limits.climb_rate) if dh > 0 else ("sink_rate", limits.sink_rate)
-        a = "the start" if i == 0 else f"waypoint {i - 1}"
         raise InfeasibleTrajectoryError(
-            f"the {'climb' if dh > 0 else 'descent'} of {abs(dh):.0f} m from {a} to waypoint {i} "
+            f"the {'climb' if dh > 0 else 'descent'} of {abs(dh):.0f} m from "
+            f"{mission.point_name(i)} to {mission.point_name(i + 1)} "
             f"needs at least {abs(dh) / rate:.0f} s at limits.{name} = {rate:g} m/s, a path of "
             f"{need[i]:.0f} m at the slowest airspeed {limits.airspeed_min:g} m/s, but the two are "
             f"only {chord[i]:.0f} m apart (the planner makes no loops to gain or lose altitude; "

@@ -56,6 +56,7 @@ import dataclasses
 import math
 import time
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -699,7 +700,8 @@ def _plan(mission: Mission, limits: Limits, settings: PlannerSettings,
                     top = mid
     if best is None:
         v_f, res_f = min(failures, key=lambda f: f[1][1].worst(limits)[1])
-        _raise_infeasible(res_f[0], res_f[1], limits, [f[0] for f in failures], v_f)
+        _raise_infeasible(res_f[0], res_f[1], limits, [f[0] for f in failures], v_f,
+                          mission.point_name)
     v, (traj, rep, _, _) = best
     if vertical is None:
         h0 = float(mission.start[2])
@@ -710,23 +712,25 @@ def _plan(mission: Mission, limits: Limits, settings: PlannerSettings,
 
 
 def _raise_infeasible(traj: Trajectory, rep: VerificationReport, limits: Limits,
-                      speeds: list[float], v_closest: float) -> None:
+                      speeds: list[float], v_closest: float,
+                      name_of: Callable[[int], str]) -> None:
     name = rep.worst(limits)[0]
     t = rep.worst_time[name]
     wp = int(np.argmin(np.abs(traj.waypoint_times - t)))
     unit = UNITS[name]
-    where = "the start" if wp == 0 else f"waypoint {wp - 1} {np.round(traj.waypoints[wp], 1).tolist()}"
+    where = name_of(wp) if wp == 0 else f"{name_of(wp)} {np.round(traj.waypoints[wp], 1).tolist()}"
     tried = (f"at the cruise speed {speeds[0]:.2f} m/s" if len(speeds) == 1 else
              f"at any of the {len(speeds)} cruise speeds tried in [{min(speeds):.2f}, "
              f"{max(speeds):.2f}] m/s")
     msg = (f"no trajectory meets the limit '{name}' near {where} {tried}; the closest attempt "
            f"({v_closest:.2f} m/s) exceeds it by {rep.excess[name]:.4g} {unit}")
-    hint = _short_leg_hint(traj.waypoints[:, :2], wp, limits)
+    hint = _short_leg_hint(traj.waypoints[:, :2], wp, limits, name_of)
     raise InfeasibleTrajectoryError(msg + (f"; {hint}" if hint else ""), constraint=name,
                                     waypoint=wp, excess=rep.excess[name])
 
 
-def _short_leg_hint(points: np.ndarray, wp: int, limits: Limits) -> str:
+def _short_leg_hint(points: np.ndarray, wp: int, limits: Limits,
+                    name_of: Callable[[int], str]) -> str:
     """Name a leg next to point ``wp`` that is shorter than the diameter of the tightest
     turn (at the slowest airspeed and the largest bank), with both numbers, or ``""``."""
     diameter = 2.0 * limits.airspeed_min ** 2 / (G * math.tan(limits.bank))
@@ -736,8 +740,8 @@ def _short_leg_hint(points: np.ndarray, wp: int, limits: Limits) -> str:
     if not short:
         return ""
     i, L = min(short, key=lambda x: x[1])
-    a = "the start" if i == 0 else f"waypoint {i - 1}"
-    return (f"{a} and waypoint {i} are {L:.0f} m apart, less than the {diameter:.0f} m "
+    return (f"{name_of(i)} and {name_of(i + 1)} are {L:.0f} m apart, less than the "
+            f"{diameter:.0f} m "
             f"diameter of the tightest turn the limits allow (at {limits.airspeed_min:g} m/s "
             f"and a bank of {limits.bank:g} rad)")
 

@@ -37,12 +37,16 @@ class Mission:
         Heading at the start [rad]; ``None`` lets the planner choose (toward waypoint 1).
     start_airspeed : float or None
         Airspeed at the start [m/s]; ``None`` lets the planner choose.
+    labels : tuple of str
+        How the mission's source names each waypoint (a mission file's ``"row 3"`` or
+        ``"mission.items[2]"``), for messages; empty: ``"waypoint k"`` (0-based).
     """
 
     start: np.ndarray
     waypoints: np.ndarray
     start_heading: float | None = None
     start_airspeed: float | None = None
+    labels: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         start = np.asarray(self.start, float)
@@ -68,8 +72,21 @@ class Mission:
             number("mission.start_heading", self.start_heading)
         if self.start_airspeed is not None:
             number("mission.start_airspeed", self.start_airspeed, lo=0.0, lo_open=True)
+        labels = tuple(self.labels)
+        if labels and (len(labels) != len(wps) or not all(isinstance(x, str) for x in labels)):
+            raise ScenarioError(f"mission.labels: expected {len(wps)} names (one per waypoint), "
+                                f"got {len(labels)}")
         object.__setattr__(self, "start", start)
         object.__setattr__(self, "waypoints", wps)
+        object.__setattr__(self, "labels", labels)
+
+    def point_name(self, i: int) -> str:
+        """Name of the mission's point ``i`` in messages (0 is the start, ``i`` ≥ 1 the
+        waypoint ``i − 1``): ``"the start"``, its label, or ``"waypoint k"``."""
+        if i <= 0:
+            return "the start"
+        k = i - 1
+        return self.labels[k] if k < len(self.labels) else f"waypoint {k}"
 
 
 @dataclass(frozen=True)

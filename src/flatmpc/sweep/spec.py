@@ -79,9 +79,9 @@ def _digest(obj: Any, n: int = 16) -> str:
 def scenario_digest(scenario: Scenario) -> str:
     """Digest of what a sweep keeps fixed in ``scenario``.
 
-    Every field of the scenario but its ``source``, its ``origin`` and ``warnings``
-    (metadata: the flight in the local frame is the same) and the simulation settings each
-    run sets (wind, plant, gusts, seed, start heading).
+    Every field of the scenario but its ``source``, its ``origin``, ``warnings`` and the
+    mission's ``labels`` (metadata: the flight in the local frame is the same) and the
+    simulation settings each run sets (wind, plant, gusts, seed, start heading).
 
     Parameters
     ----------
@@ -94,6 +94,8 @@ def scenario_digest(scenario: Scenario) -> str:
     """
     d = {f.name: getattr(scenario, f.name) for f in fields(scenario)
          if f.name not in ("source", "origin", "warnings")}
+    m = scenario.mission
+    d["mission"] = {f.name: getattr(m, f.name) for f in fields(m) if f.name != "labels"}
     sim = scenario.simulation
     d["simulation"] = {f.name: getattr(sim, f.name) for f in fields(sim) if f.name not in _SWEPT}
     return _digest(d)
