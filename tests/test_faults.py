@@ -113,7 +113,7 @@ class Spy(Controller):
 def test_solver_failures_fall_back_and_are_counted(case, tmp_path, every):
     sc, traj = case
     ctrl = make_controller("tracking", sc, traj)
-    real = ctrl.mpc._osqp_solve
+    real = ctrl.mpc._solver_solve
     calls = {"n": 0, "failed": 0}
 
     def flaky():
@@ -123,7 +123,7 @@ def test_solver_failures_fall_back_and_are_counted(case, tmp_path, every):
             return -2, None, 0, "injected failure"     # OSQP_MAX_ITER_REACHED-like
         return real()
 
-    ctrl.mpc._osqp_solve = flaky
+    ctrl.mpc._solver_solve = flaky
     res = _fly(traj, ctrl, _plant(sc), sc, tmp_path, f"qp{every}")
     FUZZ_COUNTS[FAULTS] += calls["failed"]
     m = compute_metrics(res, traj, sc.limits)
@@ -148,7 +148,7 @@ def test_speed_searches_survive_failed_solves(case, tmp_path, monkeypatch, searc
 
     sc, traj = case
     ctrl = SpeedMPC(traj, sc.limits, on_3dof(sc.controller), path=PathSettings(alpha_search=search))
-    real = LinearMPC._osqp_solve
+    real = LinearMPC._solver_solve
     calls = {"n": 0, "failed": 0}
 
     def flaky(self):
@@ -158,7 +158,7 @@ def test_speed_searches_survive_failed_solves(case, tmp_path, monkeypatch, searc
             return -2, None, 0, "injected failure"
         return real(self)
 
-    monkeypatch.setattr(LinearMPC, "_osqp_solve", flaky)
+    monkeypatch.setattr(LinearMPC, "_solver_solve", flaky)
     res = _fly(traj, ctrl, _plant(sc), sc, tmp_path, f"speed-{search}")
     FUZZ_COUNTS[FAULTS] += calls["failed"]
     m = compute_metrics(res, traj, sc.limits)

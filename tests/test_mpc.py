@@ -262,13 +262,13 @@ def test_matrix_values_are_updated_only_when_the_model_changes(monkeypatch):
     A, B, d, xr, ur, x0, Q, R, P = random_problem(rng)
     mpc = LinearMPC(3, 2, 6, Q, R, [-1e3] * 2, [1e3] * 2)
     calls = []
-    real = mpc._osqp_update
+    real = mpc._solver_update
 
     def spy(q, Px, Ax):
         calls.append([k for k, v in (("q", q), ("Px", Px), ("Ax", Ax)) if v is not None])
         real(q, Px, Ax)
 
-    monkeypatch.setattr(mpc, "_osqp_update", spy)
+    monkeypatch.setattr(mpc, "_solver_update", spy)
     mpc.solve(x0, ur[0], A, B, d, xr, ur)
     mpc.solve(x0, ur[0], A, B, d + 1.0, xr, ur)
     mpc.solve(x0, ur[0], A * 1.01, B, d, xr, ur, P=np.diag(Q))    # same P: no Px update
@@ -298,7 +298,7 @@ def test_injected_solver_failure_triggers_the_documented_fallback(monkeypatch):
     ok = mpc.solve(x0, ur[0], A, B, d, xr, ur)
     assert ok.status == SolverStatus.OK
     plan = ok.u.copy()
-    monkeypatch.setattr(mpc, "_osqp_solve", _fail(mpc.n_var))
+    monkeypatch.setattr(mpc, "_solver_solve", _fail(mpc.n_var))
     u_prev = ok.u[0]
     seen = []
     for _ in range(10):
@@ -325,7 +325,7 @@ def test_fallback_without_a_plan_uses_the_reference_input(monkeypatch):
     rng = np.random.default_rng(8)
     A, B, d, xr, ur, x0, Q, R, P = random_problem(rng)
     mpc = LinearMPC(3, 2, 6, Q, R, [-2, -2], [2, 2])
-    monkeypatch.setattr(mpc, "_osqp_solve", _fail(mpc.n_var))
+    monkeypatch.setattr(mpc, "_solver_solve", _fail(mpc.n_var))
     sol = mpc.solve(x0, ur[0], A, B, d, xr, ur)
     assert sol.status == SolverStatus.FALLBACK_REF
     np.testing.assert_allclose(sol.u[0], np.clip(ur[0], -2, 2))

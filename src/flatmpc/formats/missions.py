@@ -88,7 +88,7 @@ import json
 import math
 import re
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -133,6 +133,7 @@ _VTOL_TAKEOFF, _VTOL_LAND, _LAND_START, _JUMP, _LOITER_UNLIM = 84, 85, 189, 177,
 _MARKERS = {_LAND_START}
 #: A waypoint farther than this from home is refused [m] (an antipodal or mistyped point).
 MAX_DISTANCE_FROM_HOME_M = 200_000.0
+_EARTH_RADIUS_M = 6_371_008.8       # the mean radius (IUGG), for that guard
 #: DO_JUMP is unrolled up to this many mission items in all (a very long loop is cut
 #: there, with a warning); a jump repeated forever flies its loop once more.
 MAX_UNROLLED_ITEMS = 1000
@@ -486,8 +487,7 @@ def _unroll(items: list[_Item], notes: _Notes) -> list[_Item]:
             pc += 1
             continue
         k = passes[pc] = passes.get(pc, 0) + 1
-        out.append(it if k == 1 else _Item(f"{it.where} (pass {k})", it.command, it.frame,
-                                          it.params, it.seq, it.alt_mode, it.alt))
+        out.append(it if k == 1 else replace(it, where=f"{it.where} (pass {k})"))
         if len(out) >= MAX_UNROLLED_ITEMS:
             notes.add("mission cut", f"DO_JUMP unrolled to {MAX_UNROLLED_ITEMS} items")
             break
@@ -514,15 +514,14 @@ def _build(source: str, home: Origin, origin: Origin | None, items: list[_Item],
             # a VTOL takes off vertically where it stands: a takeoff to the item's altitude
             # (ArduPilot does not read its latitude and longitude)
             c = _TAKEOFF
-            it = _Item(it.where, c, it.frame, (*it.params[:4], 0.0, 0.0, it.params[6]),
-                       it.seq, it.alt_mode, it.alt)
+            it = replace(it, command=c, params=(*it.params[:4], 0.0, 0.0, it.params[6]))
         elif c == _VTOL_LAND:
             c = _LAND
         if end is not None:
             notes.add(f"not flown after {end}", _cmd(it.command), it.where)
             continue
         if c in _WAYPOINTS or c in _LOITERS:
-            if not _has_position(it) and it.params[4] == 0 and it.params[5] == 0:
+            if it.params[4] == 0 and it.params[5] == 0:
                 # ArduPilot: a navigation item at 0°, 0° is "here", where the vehicle is
                 lat, lon = (geo[-1][0], geo[-1][1]) if geo else (home.lat_deg, home.lon_deg)
                 geo.append((lat, lon, _altitude(it, it.params[6], home, notes)))
@@ -599,12 +598,13 @@ def _build(source: str, home: Origin, origin: Origin | None, items: list[_Item],
 
 
 def _distance_from(home: Origin, lat: np.ndarray, lon: np.ndarray) -> np.ndarray:
-    """Great-circle distance [m] of points from ``home`` (haversine on the mean Earth
-    radius: a guard, not a survey)."""
-    p1, p2 = math.radians(home.lat_deg), np.radians(lat)
-    dl = np.radians(lon) - math.radians(home.lon_deg)
-    h = np.sin((p2 - p1) / 2) ** 2 + math.cos(p1) * np.cos(p2) * np.sin(dl / 2) ** 2
-    return 2.0 * 6_371_008.8 * np.arcsin(np.sqrt(np.clip(h, 0.0, 1.0)))
+    """Great-circle distance [m] of points from ``home`` (pymap3d's haversine angle on the
+    mean Earth radius: a guard, not a survey)."""
+    from pymap3d.haversine import anglesep
+
+    ang_deg = anglesep(home.lon_deg, home.lat_deg, np.asarray(lon, float),
+                       np.asarray(lat, float), deg=True)
+    return _EARTH_RADIUS_M * np.radians(np.asarray(ang_deg, float))
 
 
 def _merge(start: np.ndarray, pts: np.ndarray, labels: list[str],

@@ -42,12 +42,19 @@ def make_plant(scenario: Scenario) -> Plant:
 
         plant = UAV3DOFPlant(wind=sim.wind, airspeed=(lim.airspeed_min, lim.airspeed_max),
                              bank=lim.bank)
-    if sim.noise_std is not None or sim.delay_steps or sim.nan_rate or sim.outlier_rate:
-        from flatmpc.sim.sensors import SensorFaults
+    return _with_sensor_faults(scenario, plant)
 
-        plant = SensorFaults(plant, noise_std=sim.noise_std, delay_steps=sim.delay_steps,
-                             nan_rate=sim.nan_rate, outlier_rate=sim.outlier_rate, seed=sim.seed)
-    return plant
+
+def _with_sensor_faults(scenario: Scenario, plant: Plant) -> Plant:
+    """``plant`` wrapped in the scenario's :class:`~flatmpc.sim.sensors.SensorFaults`, or
+    as it is where the scenario has none."""
+    sim = scenario.simulation
+    if sim.noise_std is None and not (sim.delay_steps or sim.nan_rate or sim.outlier_rate):
+        return plant
+    from flatmpc.sim.sensors import SensorFaults
+
+    return SensorFaults(plant, noise_std=sim.noise_std, delay_steps=sim.delay_steps,
+                        nan_rate=sim.nan_rate, outlier_rate=sim.outlier_rate, seed=sim.seed)
 
 
 def _scenario_conditions(scenario: Scenario, plant: Plant) -> Plant:
@@ -55,14 +62,8 @@ def _scenario_conditions(scenario: Scenario, plant: Plant) -> Plant:
     faults (a :class:`~flatmpc.sim.sensors.SensorFaults` around the plant) if it has any."""
     if not isinstance(plant, Plant):
         raise ScenarioError(f"plant: expected a flatmpc.Plant, got {type(plant).__name__}")
-    sim = scenario.simulation
-    plant.set_wind(sim.wind)
-    if sim.noise_std is not None or sim.delay_steps or sim.nan_rate or sim.outlier_rate:
-        from flatmpc.sim.sensors import SensorFaults
-
-        plant = SensorFaults(plant, noise_std=sim.noise_std, delay_steps=sim.delay_steps,
-                             nan_rate=sim.nan_rate, outlier_rate=sim.outlier_rate, seed=sim.seed)
-    return plant
+    plant.set_wind(scenario.simulation.wind)
+    return _with_sensor_faults(scenario, plant)
 
 
 def references_from_meta(meta: dict[str, Any]) -> list[tuple[float, Trajectory, float]]:

@@ -209,6 +209,11 @@ class CondensedQP:
         self._z, self._lam = z, np.asarray(info["lam"], float)
         return int(flag), z, self.iterations, DAQP_EXIT.get(int(flag), "solved")
 
+    @property
+    def solution(self) -> np.ndarray:
+        """The full QP's variables ``z (n,)`` at the last solution (a view, not to be written)."""
+        return self._z
+
     def duals(self) -> np.ndarray:
         """The multipliers ``y (m,)`` of the full QP's rows at the last solution, in OSQP's
         convention (``Pz + q + Aᵀy = 0``, ``y > 0`` where an upper bound is active).

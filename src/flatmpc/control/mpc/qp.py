@@ -658,8 +658,8 @@ class LinearMPC:
         dx0, lo0, hi0 = self._fill_vectors(x0, u_prev, x_ref, u_ref, d, c)
         if self._has_rate_cost:
             upd["q"] = self._q
-        self._osqp_update(upd.get("q"), upd.get("Px"), upd.get("Ax"))
-        st, sol, iters, stxt = self._osqp_solve()
+        self._solver_update(upd.get("q"), upd.get("Px"), upd.get("Ax"))
+        st, sol, iters, stxt = self._solver_solve()
         if st in _OK and sol is not None and np.isfinite(sol[: self._n_xu]).all():
             xs = np.empty((N + 1, nx))
             xs[0] = x_ref[0] + dx0
@@ -836,7 +836,7 @@ class LinearMPC:
         """The solver's last primal and dual iterate ``(x, y)`` (OSQP's as views, not to
         be written; DAQP's solution and the full QP's multipliers)."""
         if self._condensed is not None:
-            return self._condensed._z, self._condensed.duals()
+            return self._condensed.solution, self._condensed.duals()
         core = getattr(self._solver, "_solver", None)
         if core is not None and hasattr(core, "solution"):
             return np.asarray(core.solution.x), np.asarray(core.solution.y)
@@ -870,8 +870,9 @@ class LinearMPC:
             return
         self._solver.warm_start(x=x, y=y)
 
-    def _osqp_update(self, q: np.ndarray | None, Px: np.ndarray | None, Ax: np.ndarray | None) -> None:
-        """Push ``l, u`` (always), ``q``, ``Px``, ``Ax`` (when given) to OSQP.
+    def _solver_update(self, q: np.ndarray | None, Px: np.ndarray | None, Ax: np.ndarray | None) -> None:
+        """Push ``l, u`` (always), ``q``, ``Px``, ``Ax`` (when given) to the solver (DAQP's
+        condensed QP re-condenses on new matrices).
 
         ``l, u`` hold no infinities (they are capped at ±1e30, OSQP's infinity, at set-up),
         so the extension's update is called directly when available.
@@ -892,8 +893,9 @@ class LinearMPC:
                 kw[k] = v
         self._solver.update(**kw)
 
-    def _osqp_solve(self) -> tuple[int, np.ndarray | None, int, str]:
-        """Run OSQP once: ``(status_val, x, iterations, status text)``.
+    def _solver_solve(self) -> tuple[int, np.ndarray | None, int, str]:
+        """Run the solver once: ``(status_val, x, iterations, status text)`` (DAQP's
+        result in OSQP's status values: solved, or a failure).
 
         Calls the extension object directly when available (the Python wrapper's result
         namespace costs about as much as the solve itself on these small problems).
