@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from flatmpc.errors import InfeasibleTrajectoryError, ScenarioError
 from flatmpc.settings.limits import Limits
 from flatmpc.planning.planner import plan, verify
-from flatmpc.settings.scenario import Mission
+from flatmpc.settings.scenario import Mission, PlannerSettings
 from flatmpc.formats.scenario_file import parse_scenario
 from flatmpc.planning.trajectory import Trajectory
 
@@ -68,7 +68,7 @@ def test_a_mission_at_one_altitude_plans_exactly_as_a_planar_one(paper_scenario)
 def test_a_climb_too_steep_for_its_leg_is_infeasible_with_the_reason():
     m = Mission(np.array([0.0, 0.0, 100.0]), np.array([[600.0, 0.0, 100.0], [900.0, 0.0, 300.0]]))
     with pytest.raises(InfeasibleTrajectoryError, match=r"climb of 200 m .*climb_rate = 4 m/s") as ei:
-        plan(m)
+        plan(m, settings=PlannerSettings(detours=False))
     assert ei.value.constraint == "climb_rate" and ei.value.waypoint == 2
 
 
@@ -76,7 +76,7 @@ def test_the_climb_limit_is_a_setting(paper_scenario):
     """A climb that the default limit refuses plans once climb_rate allows it."""
     m = Mission(np.array([0.0, 0.0, 100.0]), np.array([[600.0, 0.0, 100.0], [1200.0, 0.0, 190.0]]))
     with pytest.raises(InfeasibleTrajectoryError):
-        plan(m, Limits(climb_rate=1.0))
+        plan(m, Limits(climb_rate=1.0), PlannerSettings(detours=False))
     p = plan(m, Limits(climb_rate=4.0))
     assert p.report.ok and p.report.climb_rate_max_abs <= 4.0
 

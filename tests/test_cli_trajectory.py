@@ -43,7 +43,8 @@ def test_trajectory_out_and_samples(tmp_path, capsys):
 
 def test_bad_input_is_one_line_and_nonzero(tmp_path):
     bad = tmp_path / "bad.toml"
-    bad.write_text("[mission]\nstart = [0, 0, 100]\nwaypoints = [[60.0, 0.0], [60.0, 40.0], [0.0, 40.0]]\n")
+    bad.write_text("[mission]\nstart = [0, 0, 100]\nwaypoints = [[60.0, 0.0], [60.0, 40.0], [0.0, 40.0]]\n"
+                   "[planner]\ndetours = false\n")
     for args in (["trajectory", str(bad)], ["trajectory", "nope"], ["trim", "--airspeed", "-3"],
                  ["trajectory", "--samples", str(tmp_path / "x.csv"), "--rate", "0"]):
         r = subprocess.run([sys.executable, "-m", "flatmpc.cli", *args], capture_output=True, text=True)

@@ -332,7 +332,8 @@ def _cli_cases(tmp_path: Path) -> list[tuple[list[str], str]]:
         (["trajectory", _toml(tmp_path, "single", "waypoints", "waypoints = [[0.0, 0.0, 150.0]]")],
          "waypoints"),
         (["trajectory", _toml(tmp_path, "close", "waypoints",
-                              "waypoints = [[60.0, 0.0, 150.0], [60.0, 40.0, 150.0], [0.0, 40.0, 150.0]]")],
+                              "waypoints = [[60.0, 0.0, 150.0], [60.0, 40.0, 150.0], [0.0, 40.0, 150.0]]"
+                              "\n[planner]\ndetours = false")],
          "waypoint"),
     ]
 

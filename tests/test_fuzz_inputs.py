@@ -9,12 +9,13 @@ the session (see ``conftest.py``: ``FUZZ_COUNTS``).
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
-from flatmpc.errors import InfeasibleTrajectoryError, ScenarioError
+from flatmpc.errors import DetourWarning, InfeasibleTrajectoryError, ScenarioError
 from flatmpc.planning.planner import plan, verify
 from flatmpc.formats.scenario_file import parse_scenario
 
@@ -115,7 +116,9 @@ def test_trajectory_generator_verifies_or_raises_typed(data):
     FUZZ_COUNTS["missions"] += 1
     try:
         sc = parse_scenario(data, "fuzz", "fuzz.toml")
-        p = plan(sc.mission, sc.limits, sc.planner)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DetourWarning)
+            p = plan(sc.mission, sc.limits, sc.planner)
     except (ScenarioError, InfeasibleTrajectoryError) as e:
         FUZZ_COUNTS["missions rejected (typed error)"] += 1
         assert str(e)

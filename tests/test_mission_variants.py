@@ -209,10 +209,14 @@ def test_the_planners_refusals_name_the_files_items(tmp_path):
                         row(2, 16, 600.0, 300.0, alt=400), row(3, 16, *LOOP[2], alt=400)))
     sc = fm.load_scenario(str(path))
     assert sc.mission.labels == ("row 1", "row 2", "row 3")
+    refuse = fm.PlannerSettings(detours=False)
     with pytest.raises(fm.InfeasibleTrajectoryError, match=r"from row 1 to row 2 needs"):
-        fm.plan_scenario(sc)
+        fm.plan_scenario(sc.with_(planner=refuse))
     bare = fm.Mission(sc.mission.start, sc.mission.waypoints)
     with pytest.raises(fm.InfeasibleTrajectoryError, match=r"from waypoint 0 to waypoint 1 needs"):
-        fm.plan(bare)
+        fm.plan(bare, settings=refuse)
+    # with its detours (the default) the climb is flown on a helix, named by the rows
+    with pytest.warns(fm.DetourWarning, match=r"between row 1 and row 2: a helix"):
+        fm.plan_scenario(sc)
     with pytest.raises(ScenarioError, match="mission.labels: expected 3 names"):
         fm.Mission(sc.mission.start, sc.mission.waypoints, labels=("row 1",))

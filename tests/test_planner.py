@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -12,7 +13,7 @@ from hypothesis import strategies as st
 from scipy.integrate import solve_ivp
 
 from flatmpc.planning import shapes
-from flatmpc.errors import InfeasibleTrajectoryError, ScenarioError
+from flatmpc.errors import DetourWarning, InfeasibleTrajectoryError, ScenarioError
 from flatmpc.settings.limits import Limits
 from flatmpc.models.uav3dof import UAV3DOF
 from flatmpc.planning.planner import plan, verify
@@ -155,7 +156,9 @@ def test_any_mission_verifies_or_fails_typed(wps):
     """Never a silently violating trajectory: a verified plan, or a typed error."""
     m = Mission(np.array([0.0, 0.0, 100.0]), np.array(wps))
     try:
-        p = plan(m)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", DetourWarning)
+            p = plan(m)
     except (InfeasibleTrajectoryError, ScenarioError) as e:
         assert str(e)
         return
@@ -168,7 +171,7 @@ def test_waypoints_too_close_for_the_turn_radius_are_infeasible():
     # a hairpin: 60 m out and back, far tighter than the ~100 m turn radius at 0.43 rad bank
     m = Mission(np.array([0.0, 0.0, 100.0]), np.array([[60.0, 0.0], [60.0, 40.0], [0.0, 40.0]]))
     with pytest.raises(InfeasibleTrajectoryError) as ei:
-        plan(m)
+        plan(m, settings=PlannerSettings(detours=False))
     e = ei.value
     assert e.constraint in ("airspeed_min", "airspeed_max", "bank", "airspeed_rate", "bank_rate")
     assert e.excess > 0 and e.waypoint is not None
@@ -253,7 +256,7 @@ def test_waypoint_times_are_free_not_proportional_to_chords():
 def test_infeasible_message_names_the_short_leg():
     m = Mission(np.array([0.0, 0.0, 100.0]), np.array([[60.0, 0.0], [60.0, 40.0], [0.0, 40.0]]))
     with pytest.raises(InfeasibleTrajectoryError, match=r"are 40 m apart, less than the \d+ m diameter"):
-        plan(m)
+        plan(m, settings=PlannerSettings(detours=False))
 
 
 @st.composite

@@ -9,7 +9,7 @@ import pytest
 
 from flatmpc.planning.planner import plan
 from flatmpc.sim.runner import references_from_meta, run_case
-from flatmpc.settings.scenario import Event
+from flatmpc.settings.scenario import Event, PlannerSettings
 from flatmpc.formats.scenario_file import load_scenario
 
 SCENARIOS = __import__("pathlib").Path(__file__).resolve().parents[1] / "scenarios"
@@ -67,7 +67,7 @@ def test_infeasible_replan_keeps_the_reference_and_retries(replan_turn):
     sc, traj = replan_turn
     hairpin = Event(20.0, np.array([[520.0, 210.0, 150.0], [540.0, 180.0, 150.0], [520.0, 160.0, 150.0]]))
     good = Event(40.0, np.array([[0.0, -350.0, 150.0], [-350.0, 0.0, 150.0]]))
-    sc2 = sc.with_(events=(hairpin, good))
+    sc2 = sc.with_(events=(hairpin, good), planner=PlannerSettings(detours=False))
     res, met = run_case(sc2, traj, "tracking")
     recs = res.meta["replan"]["records"]
     assert [r["ok"] for r in recs] == [False, True]

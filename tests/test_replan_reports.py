@@ -22,6 +22,8 @@ MISSION = """name = "replan-short"
 [mission]
 start = [0.0, 0.0, 150.0]
 waypoints = [[400.0, 0.0, 150.0], [800.0, 100.0, 150.0]]
+[planner]
+detours = false     # the hairpin replan below is then refused (with detours it loops)
 """
 HAIRPIN = """[[events]]
 at = 5.0

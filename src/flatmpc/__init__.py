@@ -38,7 +38,7 @@ from flatmpc.control.modes import MODES, make_controller
 from flatmpc.control.mpc import LinearMPC, PathMPC, SpeedLinearMPC, SpeedMPC, TrackingMPC
 from flatmpc.control.mpc.linearization import LinearizationTable
 from flatmpc.control.replan import ReplanningController
-from flatmpc.errors import (FlatMPCError, FlatMPCWarning, IdentificationWarning,
+from flatmpc.errors import (DetourWarning, FlatMPCError, FlatMPCWarning, IdentificationWarning,
                             InfeasibleTrajectoryError, ResultFileError, ScenarioError,
                             SimulationError, SolverError, SweepError, TrajectoryFileError)
 from flatmpc.formats.missions import MissionFile, read_mission_file
@@ -79,6 +79,7 @@ __all__ = [
     "FlatMPCError", "InfeasibleTrajectoryError", "ResultFileError", "ScenarioError",
     "SimulationError", "SolverError", "SweepError", "TrajectoryFileError", "FlatMPCWarning",
     "IdentificationWarning",
+    "DetourWarning",
     # settings and scenarios
     "Limits", "Wind", "Mission", "Event", "MovingTarget", "ControllerSettings",
     "PlannerSettings", "SimulationSettings", "Scenario", "load_scenario", "parse_scenario",

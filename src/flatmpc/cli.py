@@ -11,6 +11,7 @@ import argparse
 import importlib
 import os
 import sys
+import warnings
 from collections.abc import Sequence
 
 from threadpoolctl import threadpool_limits
@@ -90,6 +91,23 @@ def join_negative_values(argv: Sequence[str], options: Sequence[str] = LIST_OPTI
     return out
 
 
+def _warnings_as_lines(command: str) -> None:
+    """Print flatmpc's own warnings as ``flatmpc <command>: warning: ...`` lines (each
+    message once), and others as Python prints them."""
+    from flatmpc.errors import FlatMPCWarning
+
+    default = warnings.showwarning
+
+    def show(message, category, filename, lineno, file=None, line=None):  # noqa: ANN001, ANN202
+        if issubclass(category, FlatMPCWarning):
+            print(f"flatmpc {command}: warning: {message}", file=sys.stderr)
+        else:
+            default(message, category, filename, lineno, file, line)
+
+    warnings.showwarning = show
+    warnings.filterwarnings("default", category=FlatMPCWarning)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the process exit status."""
     parser = _parser()
@@ -101,7 +119,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         # flatmpc's matrices are small: multi-threaded BLAS only adds contention there
         # (measured 10-100x slower planning on a busy 2-core machine)
-        with threadpool_limits(limits=1, user_api="blas"):
+        with threadpool_limits(limits=1, user_api="blas"), warnings.catch_warnings():
+            _warnings_as_lines(args.command)
             return int(args.func(args) or 0)
     except FlatMPCError as e:
         print(f"flatmpc {args.command}: error: {e}", file=sys.stderr)

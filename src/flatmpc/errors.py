@@ -12,6 +12,7 @@ __all__ = [
     "CodegenError",
     "FlatMPCWarning",
     "IdentificationWarning",
+    "DetourWarning",
     "FlatMPCError",
     "ScenarioError",
     "SweepError",
@@ -117,3 +118,8 @@ class IdentificationWarning(FlatMPCWarning):
     """A controller flies without what identification would have told it of the vehicle
     (settings left ``"identify"`` with no plant identified), or flies another vehicle than
     the one it was identified on."""
+
+
+class DetourWarning(FlatMPCWarning):
+    """The planner added a detour (a loop, a wide turn or a helix) to a leg too short for
+    what it asks; the message names the leg, the detour and why."""

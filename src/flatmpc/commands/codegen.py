@@ -10,6 +10,8 @@ from pathlib import Path
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
+    from flatmpc.commands import add_profile_argument
+
     from flatmpc.codegen import EXPORTABLE_MODES
 
     p = sub.add_parser(
@@ -21,6 +23,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                     "unit test. Fly it with `flatmpc simulate SCENARIO --controller DIR`.")
     p.add_argument("scenario", nargs="?", default="paper",
                    help="TOML file, mission file or built-in name (default: paper)")
+    add_profile_argument(p)
     p.add_argument("--mode", required=True, choices=EXPORTABLE_MODES, help="controller to export")
     p.add_argument("--out", metavar="DIR", required=True, help="directory of the project")
     p.add_argument("--wind", metavar="DX,DY|SPEED@FROM_DEG", default=None,
@@ -48,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
 
     for name in ("gusts", "noise", "delay_steps", "nan_rate", "outlier_rate", "seed"):
         setattr(args, name, None)
-    sc = _override(load_scenario(args.scenario), args)
+    sc = _override(load_scenario(args.scenario, args.profile), args)
     if args.check_termination is not None:
         import dataclasses
 

@@ -26,6 +26,8 @@ __all__ = ["add_parser", "make_plant", "parse_start", "rejection_warnings", "run
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
+    from flatmpc.commands import add_profile_argument
+
     from flatmpc.control.modes import MODE_NAMES
 
     p = sub.add_parser("simulate", help="fly the reference in closed loop and report metrics",
@@ -34,6 +36,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("scenario", nargs="?", default="paper",
                    help="TOML file, mission file (.plan, .waypoints, .txt) or built-in name "
                         "(default: paper)")
+    add_profile_argument(p)
     p.add_argument("--mode", default=None, choices=MODE_NAMES,
                    help="controller (default: tracking, or the mode of --controller)")
     p.add_argument("--plant", choices=("3dof", "6dof"), default=None,
@@ -143,7 +146,7 @@ def run(args: argparse.Namespace) -> int:
 
     from flatmpc.commands import print_warnings
 
-    sc = _override(load_scenario(args.scenario), args)
+    sc = _override(load_scenario(args.scenario, args.profile), args)
     print_warnings("simulate", sc)
     factory: Any = None
     if args.controller is not None:

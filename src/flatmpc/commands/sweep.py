@@ -40,6 +40,8 @@ OPTIONS = {
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
+    from flatmpc.commands import add_profile_argument
+
     from flatmpc.control.modes import MODE_NAMES
 
     p = sub.add_parser(
@@ -52,6 +54,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("scenario", nargs="?", default="paper",
                    help="TOML file, mission file (.plan, .waypoints, .txt) or built-in name "
                         "(default: paper)")
+    add_profile_argument(p)
     p.add_argument("--modes", default="tracking",
                    help=f"comma list of controllers from {', '.join(MODE_NAMES)} "
                         "(default: tracking)")
@@ -170,7 +173,7 @@ def build_spec(args: argparse.Namespace) -> Any:
 
     from flatmpc.commands import print_warnings
 
-    sc = load_scenario(args.scenario)
+    sc = load_scenario(args.scenario, args.profile)
     print_warnings("sweep", sc)
     return SweepSpec(
         scenario=sc,

@@ -16,12 +16,15 @@ __all__ = ["add_parser", "run", "plan_summary"]
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
+    from flatmpc.commands import add_profile_argument
+
     p = sub.add_parser("trajectory", help="plan and verify the flat reference trajectory",
                        description="Plan the flat B-spline reference of SCENARIO, verify every "
                                    "limit on a fine grid, and write it out.")
     p.add_argument("scenario", nargs="?", default="paper",
                    help="TOML file, mission file (.plan, .waypoints, .txt) or built-in name "
                         "(default: paper)")
+    add_profile_argument(p)
     p.add_argument("--out", metavar="DIR",
                    help="write trajectory.npz, reference.geojson and the figures here")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
@@ -59,6 +62,7 @@ def plan_summary(plan, origin=None) -> dict:  # noqa: ANN001 - a planner.Plan, a
         "solve_s": plan.solve_s,
         "origin": origin.as_dict() if origin is not None else None,
         "waypoints": np.asarray(tr.waypoints, float)[1:, :3].tolist(),
+        "detours": [d.as_dict() for d in plan.detours],
     }
 
 
@@ -81,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
     from flatmpc.formats.scenario_file import load_scenario
     from flatmpc.commands import print_warnings
 
-    sc = load_scenario(args.scenario)
+    sc = load_scenario(args.scenario, args.profile)
     print_warnings("trajectory", sc)
     if args.samples is not None and (not math.isfinite(args.rate) or args.rate <= 0):
         raise ScenarioError(f"--rate: expected a sampling rate > 0 Hz, got {args.rate}")

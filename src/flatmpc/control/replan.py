@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import time
+import warnings
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -28,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from flatmpc.control.base import Controller, StepInfo
-from flatmpc.errors import InfeasibleTrajectoryError, ScenarioError
+from flatmpc.errors import DetourWarning, InfeasibleTrajectoryError, ScenarioError
 from flatmpc.planning.planner import plan
 from flatmpc.settings.scenario import Mission, MovingTarget, Scenario
 from flatmpc.planning.trajectory import Trajectory
@@ -79,8 +80,11 @@ def replan_from(trajectory: Trajectory, tau: float, waypoints: np.ndarray, scena
     start = np.array([fl[0, 0], fl[0, 1], h[0]])
     wps = np.asarray(waypoints, float)
     mission = Mission(start, wps)
-    return plan(mission, scenario.limits, scenario.planner, start_flags=fl[1:],
-                start_climb=(h[1], h[2]))
+    with warnings.catch_warnings():
+        # a replan runs every few seconds: its detours are not a warning each time
+        warnings.simplefilter("ignore", DetourWarning)
+        return plan(mission, scenario.limits, scenario.planner, start_flags=fl[1:],
+                    start_climb=(h[1], h[2]))
 
 
 class ReplanningController(Controller):

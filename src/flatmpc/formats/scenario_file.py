@@ -32,6 +32,7 @@ import numpy as np
 
 from flatmpc.errors import ScenarioError
 from flatmpc.geo import Origin
+from flatmpc.settings.profiles import profile_limits
 from flatmpc.settings import (ControllerSettings, Event, Limits, Mission, MovingTarget,
                               PlannerSettings, Scenario, SimulationSettings, Wind)
 from flatmpc.validate import number, points, table, vector
@@ -40,8 +41,8 @@ __all__ = ["builtin_names", "load_scenario", "parse_scenario"]
 
 # --------------------------------------------------------------------------- parsing
 _MISSION_KEYS = {"start", "start_heading", "start_airspeed", "waypoints", "file", "origin"}
-_LIMIT_KEYS = {"airspeed", "bank", "airspeed_rate", "bank_rate", "climb_rate", "sink_rate",
-               "vertical_accel"}
+_LIMIT_KEYS = {"profile", "airspeed", "bank", "airspeed_rate", "bank_rate", "climb_rate",
+               "sink_rate", "vertical_accel"}
 _SIM_KEYS = {"wind", "wind_speed", "wind_from_deg", "plant", "gusts", "seed", "margin_s",
              "path_start", "path_start_heading", "noise_std", "delay_steps", "nan_rate",
              "outlier_rate"}
@@ -89,11 +90,13 @@ def _file_cruise_speed(mf: Any, limits: Limits) -> tuple[float | None, str | Non
 
 
 def parse_scenario(data: Mapping[str, Any], name: str = "scenario", source: str = "<api>",
-                   base_dir: str | Path | None = None) -> Scenario:
+                   base_dir: str | Path | None = None, profile: str | None = None) -> Scenario:
     """Build a :class:`Scenario` from a parsed TOML mapping (errors name ``source``).
 
     ``base_dir`` is where a relative ``[mission] file`` is looked for (default: the
     working directory); :func:`load_scenario` passes the TOML file's directory.
+    ``profile`` (a name of :data:`~flatmpc.settings.profiles.PROFILES`) replaces the
+    file's ``[limits] profile``; the file's other ``[limits]`` keys still override it.
     """
     try:
         table("top level", data, _TOP_KEYS)
@@ -117,6 +120,10 @@ def parse_scenario(data: Mapping[str, Any], name: str = "scenario", source: str 
 
         lt = table("limits", data.get("limits", {}), _LIMIT_KEYS)
         lk: dict[str, float] = {}
+        if profile is not None or "profile" in lt:
+            base = (profile_limits(profile, "--profile") if profile is not None
+                    else profile_limits(lt["profile"]))
+            lk = {f.name: getattr(base, f.name) for f in fields(Limits)}
         if "airspeed" in lt:
             a = vector("limits.airspeed", lt["airspeed"], 2)
             lk["airspeed_min"], lk["airspeed_max"] = float(a[0]), float(a[1])
@@ -198,12 +205,15 @@ def builtin_names() -> list[str]:
     return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
 
 
-def load_scenario(spec: str | Path) -> Scenario:
+def load_scenario(spec: str | Path, profile: str | None = None) -> Scenario:
     """Load a scenario from a TOML path, a mission file or a built-in name.
 
     A path ending in ``.plan``, ``.waypoints`` or ``.txt`` is a mission file
     (:mod:`flatmpc.formats.missions`) flown with the default limits and settings (its
     DO_CHANGE_SPEED as the planner's cruise speed); its name is the file's stem.
+    ``profile`` names the vehicle profile (:mod:`flatmpc.settings.profiles`) whose
+    limits replace the default ones (a TOML scenario's own ``[limits]`` keys still
+    override it key by key).
 
     Raises
     ------
@@ -215,7 +225,7 @@ def load_scenario(spec: str | Path) -> Scenario:
     spec_s = str(spec)
     path = Path(spec_s)
     if path.suffix.lower() in MISSION_SUFFIXES:
-        return _from_mission_file(path, spec_s)
+        return _from_mission_file(path, spec_s, profile)
     if not spec_s.endswith(".toml") and not path.is_file():
         # a built-in name is the built-in even where a directory of that name (e.g. an
         # output directory "paper/") sits in the working directory
@@ -224,7 +234,7 @@ def load_scenario(spec: str | Path) -> Scenario:
         if spec_s in builtin_names():
             text = (resources.files("flatmpc") / "scenarios" / f"{spec_s}.toml").read_text()
             src = f"built-in scenario '{spec_s}'"
-            return parse_scenario(_loads(text, src), spec_s, src)
+            return parse_scenario(_loads(text, src), spec_s, src, profile=profile)
         raise ScenarioError(f"scenario {spec_s!r}: no such file, and not a built-in scenario "
                             f"(built-ins: {', '.join(builtin_names())})")
     try:
@@ -233,14 +243,14 @@ def load_scenario(spec: str | Path) -> Scenario:
         raise ScenarioError(f"{spec_s}: cannot read the scenario file ({e.strerror})") from None
     except UnicodeDecodeError:
         raise ScenarioError(f"{spec_s}: not a UTF-8 text file") from None
-    return parse_scenario(_loads(text, spec_s), path.stem, spec_s, path.parent)
+    return parse_scenario(_loads(text, spec_s), path.stem, spec_s, path.parent, profile)
 
 
-def _from_mission_file(path: Path, spec: str) -> Scenario:
+def _from_mission_file(path: Path, spec: str, profile: str | None = None) -> Scenario:
     from flatmpc.formats.missions import read_mission_file
 
     mf = read_mission_file(path)
-    limits = Limits()
+    limits = Limits() if profile is None else profile_limits(profile, "--profile")
     speed, note = _file_cruise_speed(mf, limits)
     notes = list(mf.notes) + ([note] if note else [])
     warnings = (f"{path.name}: {'; '.join(notes)}",) if notes else ()

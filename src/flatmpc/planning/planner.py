@@ -67,7 +67,8 @@ import scipy.sparse.linalg as spla
 from scipy.interpolate import BSpline
 
 from flatmpc.planning.altitude import VerticalSpec, altitude_profile, vertical_spec
-from flatmpc.errors import InfeasibleTrajectoryError, ScenarioError
+from flatmpc.planning.detours import Detour, _Need, find_detours, insert_detours
+from flatmpc.errors import DetourWarning, InfeasibleTrajectoryError, ScenarioError
 from flatmpc.settings.limits import Limits
 from flatmpc.models.uav3dof import G, UAV3DOF
 from flatmpc.settings.scenario import Mission, PlannerSettings, Scenario
@@ -102,6 +103,8 @@ _LENGTH_PASSES = 2              # arc-length passes after a verified attempt
 _NEAR_MISS = 0.1                # relative excess below which a failed attempt is retried
 _DENSE_MAX = 240              # unknowns up to which the KKT system is solved dense
 _MIN_SEGMENT_M = 1.0          # consecutive waypoints closer than this are duplicates
+_DETOUR_ROUNDS = 4            # refusals after which detours are widened no more
+_DETOUR_SCALE_MAX = 4.0       # widest turn detour, times its first radius
 
 
 @dataclass(frozen=True)
@@ -120,6 +123,12 @@ class Plan:
         Cruise speed of the time allocation [m/s].
     qp_solves : int
         Number of QPs solved.
+    info : dict
+        Further details of the solve.
+    detours : tuple of Detour
+        The detours added to legs too short for what they ask (empty when none was
+        needed); the trajectory passes their via points but lists only the mission's
+        waypoints.
     """
 
     trajectory: Trajectory
@@ -128,6 +137,7 @@ class Plan:
     cruise_speed: float
     qp_solves: int
     info: dict = field(default_factory=dict)
+    detours: tuple[Detour, ...] = ()
 
 
 # ----------------------------------------------------------------------------- checks
@@ -568,7 +578,89 @@ def plan(mission: Mission, limits: Limits = Limits(), settings: PlannerSettings 
     # the planner's matrices are small: multi-threaded BLAS only adds contention (measured
     # 10-100x slower planning on a busy 2-core machine); limited here, not at import
     with threadpool_limits(limits=1, user_api="blas"):
-        return _plan(mission, limits, settings, start_flags, start_climb)
+        if not settings.detours:
+            return _plan(mission, limits, settings, start_flags, start_climb)
+        return _plan_with_detours(mission, limits, settings, start_flags, start_climb)
+
+
+def _plan_with_detours(mission: Mission, limits: Limits, settings: PlannerSettings,
+                       start_flags: np.ndarray | None,
+                       start_climb: tuple[float, float] | None) -> Plan:
+    """:func:`_plan` on the mission with the detours it needs: first those its geometry
+    asks for (:func:`~flatmpc.planning.detours.find_detours`), then, after each refusal,
+    one more or a wider one on the legs next to where the limit was exceeded, up to
+    ``_DETOUR_ROUNDS`` times. The trajectory keeps only the mission's own waypoints."""
+    t_start = time.perf_counter()
+    points = np.vstack([mission.start[None, :], mission.waypoints])
+    _validate(points[:, :2])
+    if start_flags is not None:
+        sf = np.asarray(start_flags, float)
+        heading0 = math.atan2(sf[0][1], sf[0][0]) if sf.shape == (3, 2) else 0.0
+    elif mission.start_heading is not None:
+        heading0 = float(mission.start_heading)
+    else:
+        d01 = points[1, :2] - points[0, :2]
+        heading0 = math.atan2(d01[1], d01[0])
+    forced: dict[int, _Need] = {}
+    for _round in range(_DETOUR_ROUNDS + 1):
+        detours = find_detours(points, heading0, limits, mission.point_name, forced)
+        if not detours:
+            trial = mission
+            src = np.arange(len(points))
+        else:
+            aug, src = insert_detours(points, detours)
+            labels = [mission.point_name(i) if i >= 0 else
+                      f"a detour point between {mission.point_name(-1 - i)} and "
+                      f"{mission.point_name(-i)}" for i in src[1:]]
+            trial = dataclasses.replace(mission, waypoints=aug[1:], labels=tuple(labels))
+        try:
+            p = _plan(trial, limits, settings, start_flags, start_climb)
+        except InfeasibleTrajectoryError as e:
+            if _round == _DETOUR_ROUNDS or not _force_detours(e, src, points, forced):
+                if not detours:
+                    raise
+                raise InfeasibleTrajectoryError(
+                    f"{e} (with {len(detours)} detour(s) added: "
+                    f"{'; '.join(d.describe() for d in detours)})", constraint=e.constraint,
+                    waypoint=e.waypoint, excess=e.excess) from e
+            continue
+        if not detours:
+            return p
+        for d in detours:
+            warnings.warn(d.describe(), DetourWarning, stacklevel=4)
+        keep = src >= 0
+        tr = p.trajectory
+        traj = Trajectory(tr.spline, tr.system, tr.altitude, tr.waypoint_times[keep],
+                          tr.waypoints[keep], altitude_spline=tr.altitude_spline,
+                          origin=tr.origin)
+        return Plan(traj, p.report, time.perf_counter() - t_start, p.cruise_speed, p.qp_solves,
+                    dict(p.info), tuple(detours))
+    raise AssertionError("unreachable: the last round returns or raises")  # pragma: no cover
+
+
+def _force_detours(err: InfeasibleTrajectoryError, src: np.ndarray, points: np.ndarray,
+                   forced: dict[int, _Need]) -> bool:
+    """Widen or add the detours next to where a plan was refused (``err.waypoint``, an
+    index into the planned points whose origins ``src`` gives); False when nothing is
+    left to try there."""
+    wp = err.waypoint
+    if wp is None or not 0 <= wp < len(src):
+        return False
+    j = int(src[wp])
+    legs = [-1 - j] if j < 0 else [k for k in (j - 1, j) if 0 <= k < len(points) - 1]
+    vertical = err.constraint in ("climb_rate", "sink_rate", "vertical_accel")
+    changed = False
+    for leg in legs:
+        need = forced.setdefault(leg, _Need())
+        if vertical:
+            if points[leg + 1, 2] == points[leg, 2]:
+                continue
+            if need.extra_turns < 3:
+                need.helix, need.extra_turns, changed = True, need.extra_turns + (need.helix), True
+        elif need.turn_scale < _DETOUR_SCALE_MAX:
+            need.turn_scale = 1.0 if need.turn_scale == 0.0 else need.turn_scale * 1.6
+            changed = True
+    return changed
 
 
 def _plan(mission: Mission, limits: Limits, settings: PlannerSettings,

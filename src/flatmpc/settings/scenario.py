@@ -105,12 +105,17 @@ class PlannerSettings:
     margin : float
         Fraction of every limit kept in reserve while optimising (verification uses the
         full limits), in ``[0, 0.5)``.
+    detours : bool
+        Add loops, wide turns and helices where a leg is too short for its turn or its
+        altitude change (each reported; :mod:`flatmpc.planning.detours`); ``False``
+        refuses such a mission instead.
     """
 
     degree: int = 5
     cruise_speed: float | None = None
     objective: str = "duration"
     margin: float = 0.03
+    detours: bool = True
 
     def __post_init__(self) -> None:
         integer("planner.degree", self.degree, lo=4)
@@ -121,6 +126,8 @@ class PlannerSettings:
         if self.objective not in ("duration", "smoothness"):
             raise ScenarioError(f"planner.objective: expected 'duration' or 'smoothness', got {self.objective!r}")
         number("planner.margin", self.margin, lo=0.0, hi=0.49)
+        if not isinstance(self.detours, bool):
+            raise ScenarioError(f"planner.detours: expected true or false, got {self.detours!r}")
 
 
 @dataclass(frozen=True)
