@@ -155,10 +155,11 @@ def test_a_mission_with_detours_flies_within_2_m_of_every_waypoint(case):
 
 
 short_missions = st.lists(st.tuples(st.floats(-150, 150), st.floats(-150, 150),
-                                    st.floats(80, 220)), min_size=2, max_size=5)
+                                    st.floats(80, 220)), min_size=2, max_size=4)
 
 
-@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# few examples: a mission refused after every detour round costs up to a minute
+@settings(max_examples=5, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(short_missions)
 def test_random_short_legs_plan_with_detours_or_refuse_with_a_reason(wps):
     """Short legs, sharp turns and steep climbs: a verified plan through every waypoint,

@@ -186,7 +186,8 @@ def find_detours(points: np.ndarray, heading0: float, limits: Limits,
     name_of : callable
         Name of point ``i`` in messages.
     forced : dict, optional
-        Legs that need a detour because a plan failed there (the planner's retries).
+        What each leg needs, by leg: the planner's record across its retries (legs a plan
+        failed next to); updated in place with what the geometry asks for.
 
     Returns
     -------
@@ -195,7 +196,7 @@ def find_detours(points: np.ndarray, heading0: float, limits: Limits,
         (slowest airspeed, full bank) needs a loop, and a helix where its climb needs a
         path more than 1.5 times its chord at the slowest airspeed.
     """
-    forced = dict(forced or {})
+    forced = {} if forced is None else forced
     psi = point_headings(points, heading0)
     r_tight = turn_radius(limits.airspeed_min, limits.bank)
     v_design = 0.5 * (limits.airspeed_min + limits.airspeed_max)
@@ -206,7 +207,7 @@ def find_detours(points: np.ndarray, heading0: float, limits: Limits,
     need_min = 1.1 * np.abs(dh) / rate * limits.airspeed_min   # as vertical_spec refuses
     out = []
     for i in range(len(points) - 1):
-        need = forced.get(i, _Need())
+        need = forced.setdefault(i, _Need())
         a = (float(points[i, 0]), float(points[i, 1]), float(psi[i]))
         b = (float(points[i + 1, 0]), float(points[i + 1, 1]), float(psi[i + 1]))
         if need.turn_scale == 0.0:

@@ -652,11 +652,14 @@ def _force_detours(err: InfeasibleTrajectoryError, src: np.ndarray, points: np.n
     changed = False
     for leg in legs:
         need = forced.setdefault(leg, _Need())
-        if vertical:
-            if points[leg + 1, 2] == points[leg, 2]:
+        climbs = points[leg + 1, 2] != points[leg, 2]
+        # too slow on a leg that changes altitude: its climb takes longer than its path
+        # lasts at the slowest airspeed, so it needs a longer path, not a wider turn
+        if vertical or (err.constraint == "airspeed_min" and climbs):
+            if not climbs:
                 continue
             if need.extra_turns < 3:
-                need.helix, need.extra_turns, changed = True, need.extra_turns + (need.helix), True
+                need.helix, need.extra_turns, changed = True, need.extra_turns + 1, True
         elif need.turn_scale < _DETOUR_SCALE_MAX:
             need.turn_scale = 1.0 if need.turn_scale == 0.0 else need.turn_scale * 1.6
             changed = True
