@@ -178,7 +178,8 @@ DATA = __import__("pathlib").Path(__file__).resolve().parent / "data"
 CORPUS = {
     "circuit-jump.waypoints": (11, 60.0, ("ArduPilot's 'here'", "(pass 3)")),
     "renumbered.waypoints": (4, 100.0, ("items renumbered in file order",)),
-    "terrain-commented.plan": (4, 50.0, ("AltitudeMode 3/4", "NAV_LOITER_TO_ALT (31)")),
+    # its NAV_LOITER_TO_ALT flown as a circle of 7 points (one turn, six a turn)
+    "terrain-commented.plan": (10, 50.0, ("AltitudeMode 3/4",)),
 }
 
 

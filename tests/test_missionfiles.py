@@ -69,17 +69,20 @@ def test_amsl_frame_subtracts_the_home_altitude_and_terrain_is_named():
                             "to home (no terrain model): NAV_WAYPOINT (16) at mission.items[1]")
 
 
-def test_loiters_are_waypoints_through_their_centres():
-    """The loiters are points through their centres; NAV_LOITER_UNLIM holds there, so the
-    mission ends at it (the autopilot never leaves it)."""
-    mf = parse_plan(plan_data([item(c, n, e) for c, (n, e) in zip((18, 19, 31), LOOP)]
-                              + [item(17, 0, 0, 50), item(16, 300, 300)]))
+def test_loiters_are_read_with_their_turns_time_radius_and_direction():
+    """Each loiter is read at its centre with what it asks (MAVLink's parameters; a
+    negative radius turns counter-clockwise); NAV_LOITER_UNLIM ends the mission after one
+    turn (the autopilot would hold there)."""
+    items = [item(18, *LOOP[0], p=(3, 0, -80, 0)), item(19, *LOOP[1], p=(45, 0, 0, 0)),
+             item(31, *LOOP[2], alt=90, p=(0, 120, 0, 0)), item(17, 0, 0, 50, p=(0, 0, 70, 0)),
+             item(16, 300, 300)]
+    mf = parse_plan(plan_data(items))
     assert len(mf.waypoints) == 4
+    assert [(lo.kind, lo.waypoint, lo.amount, lo.radius, lo.direction) for lo in mf.loiters] == [
+        ("turns", 0, 3.0, 80.0, -1), ("time", 1, 45.0, 0.0, 1), ("to_altitude", 2, 0.0, 120.0, 1),
+        ("unlimited", 3, 0.0, 70.0, 1)]
     w = mf.warning()
-    assert "loiters flown as waypoints through their centres" in w
-    for c in ("NAV_LOITER_UNLIM (17)", "NAV_LOITER_TURNS (18)", "NAV_LOITER_TIME (19)",
-              "NAV_LOITER_TO_ALT (31)"):
-        assert c in w
+    assert "held for one turn, then the mission ends: NAV_LOITER_UNLIM (17) at mission.items[3]" in w
     assert "not flown after NAV_LOITER_UNLIM (17): NAV_WAYPOINT (16) at mission.items[4]" in w
 
 
@@ -172,13 +175,14 @@ def test_unsupported_items_are_named_in_one_line():
     items = [do(530, 0, 2), item(22, None, alt=50), do(178, 0, 22)] + \
             [item(16, n, e, 60) for n, e in LOOP] + [do(183, 9, 1500), do(112, 5), item(19, 0, 0, 60)]
     mf = parse_plan(plan_data(items), "/tmp/x/survey.plan")
-    assert len(mf.notes) == 2
+    assert len(mf.notes) == 1
     w = mf.warning()
     assert "\n" not in w
     assert w == ("survey.plan: not flown: SET_CAMERA_MODE (530) at mission.items[0], "
-                 "DO_SET_SERVO (183) at mission.items[6], CONDITION_DELAY (112) at mission.items[7]; "
-                 "loiters flown as waypoints through their centres (no circles): "
-                 "NAV_LOITER_TIME (19) at mission.items[8]")
+                 "DO_SET_SERVO (183) at mission.items[6], CONDITION_DELAY (112) at mission.items[7]")
+    # the loiter is flown (as a circle, by the scenario): read with its time and radius
+    (lo,) = mf.loiters
+    assert (lo.kind, lo.waypoint, mf.labels[lo.waypoint]) == ("time", 3, "mission.items[8]")
 
 
 def test_wpl_110_row_zero_is_home():

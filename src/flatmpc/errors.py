@@ -79,14 +79,17 @@ class InfeasibleTrajectoryError(FlatMPCError, ValueError):
         Index of the waypoint nearest the worst violation (0 is the start).
     excess : float
         Largest exceedance of the limit, in the limit's unit.
+    cruise_speed : float
+        Cruise speed of the attempt that came closest [m/s] (nan where none was made).
     """
 
     def __init__(self, message: str, *, constraint: str = "", waypoint: int | None = None,
-                 excess: float = float("nan")) -> None:
+                 excess: float = float("nan"), cruise_speed: float = float("nan")) -> None:
         super().__init__(message)
         self.constraint = constraint
         self.waypoint = waypoint
         self.excess = excess
+        self.cruise_speed = cruise_speed
 
 
 class TrajectoryFileError(FlatMPCError, ValueError):

@@ -30,9 +30,10 @@ What is flown
 -------------
 - NAV_WAYPOINT (16), NAV_SPLINE_WAYPOINT (82) and NAV_ARC_WAYPOINT (36, to its end
   point) are waypoints; the loiters NAV_LOITER_UNLIM (17), NAV_LOITER_TURNS (18),
-  NAV_LOITER_TIME (19) and NAV_LOITER_TO_ALT (31) are waypoints through their centre (the
-  circles are not flown; the warning says so). NAV_LOITER_UNLIM ends the mission (the
-  autopilot holds there). A navigation item at 0°, 0° is ArduPilot's "here": the point
+  NAV_LOITER_TIME (19) and NAV_LOITER_TO_ALT (31) are read at their centre with their
+  turns, time, radius and direction (:attr:`MissionFile.loiters`); a scenario flies them
+  as circles (:mod:`flatmpc.planning.loiters`). NAV_LOITER_UNLIM ends the mission after
+  one turn (the autopilot would hold there; warned). A navigation item at 0°, 0° is ArduPilot's "here": the point
   before it (or home), with a warning.
 - NAV_VTOL_TAKEOFF (84) reads as NAV_TAKEOFF without a position (a VTOL climbs where it
   stands; ArduPilot ignores the item's latitude and longitude), NAV_VTOL_LAND (85) as
@@ -96,6 +97,7 @@ import numpy as np
 
 from flatmpc.errors import ScenarioError
 from flatmpc.geo import Origin, to_local
+from flatmpc.planning.loiters import Loiter
 
 __all__ = ["MissionFile", "read_mission_file", "parse_plan", "parse_wpl", "MISSION_SUFFIXES",
            "MERGE_RADIUS_M", "COMMAND_NAMES", "command_name", "plan_from_trajectory",
@@ -190,8 +192,11 @@ class MissionFile:
     cruise_speed : float or None
         The commanded speed [m/s] (DO_CHANGE_SPEED), or ``None``.
     notes : tuple of str
-        What was not flown as written (unsupported items, loiters, terrain frames, merged
-        points, other speeds); :meth:`warning` joins them into one line.
+        What was not flown as written (unsupported items, terrain frames, merged points,
+        other speeds); :meth:`warning` joins them into one line.
+    loiters : tuple of Loiter
+        The loiter items, each at its centre among ``waypoints``
+        (:func:`flatmpc.planning.loiters.expand_loiters` turns them into circles).
     """
 
     source: str
@@ -202,6 +207,7 @@ class MissionFile:
     labels: tuple[str, ...]
     cruise_speed: float | None
     notes: tuple[str, ...]
+    loiters: tuple[Loiter, ...] = ()
 
     def warning(self) -> str | None:
         """All notes as one line ``"<file>: <note>; <note>"``, or ``None`` without notes."""
@@ -507,6 +513,7 @@ def _build(source: str, home: Origin, origin: Origin | None, items: list[_Item],
     labels: list[str] = []
     takeoff_alt: float | None = None              # AMSL
     speeds: list[tuple[int, float, str]] = []     # (waypoints read before it, speed, where)
+    loiter_at: dict[int, tuple[str, float, float, int]] = {}   # geo index -> _loiter()
     end: str | None = None
     for it in _unroll(items, notes):
         c = it.command
@@ -531,9 +538,9 @@ def _build(source: str, home: Origin, origin: Origin | None, items: list[_Item],
                 geo.append(_position(it, home, notes))
             labels.append(it.where)
             if c in _LOITERS:
-                notes.add("loiters flown as waypoints through their centres (no circles)",
-                          _cmd(c), it.where)
+                loiter_at[len(geo) - 1] = _loiter(it, c)
             if c == _LOITER_UNLIM:
+                notes.add("held for one turn, then the mission ends", _cmd(c), it.where)
                 end = _cmd(c)               # the autopilot holds there: the mission ends
         elif c in _MARKERS:
             continue
@@ -590,11 +597,40 @@ def _build(source: str, home: Origin, origin: Origin | None, items: list[_Item],
     start_alt = (takeoff_alt if takeoff_alt is not None else g[0, 2]) - frame.alt_m
     start = np.array([float(hn), float(he), start_alt]) + 0.0   # no -0.0 at the home
     pts, kept, first_leg = _merge(start, np.column_stack([n, e, up]), labels, notes)
+    loiters = _kept_loiters(loiter_at, labels, kept, notes)
     if len(pts) == 0:
         raise ScenarioError(f"mission.items: every waypoint is within {MERGE_RADIUS_M:g} m of the "
                             f"home position: nothing to fly")
     cruise = _cruise_speed(start, pts, first_leg, speeds, notes)
-    return MissionFile(source, home, frame, start, pts, tuple(kept), cruise, tuple(notes.lines()))
+    return MissionFile(source, home, frame, start, pts, tuple(kept), cruise, tuple(notes.lines()),
+                       loiters)
+
+
+def _loiter(it: _Item, c: int) -> tuple[str, float, float, int]:
+    """``(kind, amount, radius, direction)`` of a loiter item: MAVLink's LOITER_TURNS
+    (param1 turns, param3 radius), LOITER_TIME (param1 s, param3 radius), LOITER_TO_ALT
+    (param2 radius), LOITER_UNLIM (param3 radius); a negative radius turns
+    counter-clockwise, 0 is the vehicle's default (clockwise)."""
+    p = it.params
+    r = p[1] if c == 31 else p[2]
+    r = r if math.isfinite(r) else 0.0
+    kind = {18: "turns", 19: "time", 31: "to_altitude", 17: "unlimited"}[c]
+    amount = p[0] if kind in ("turns", "time") and math.isfinite(p[0]) else 0.0
+    return kind, float(amount), abs(float(r)), -1 if r < 0 else 1
+
+
+def _kept_loiters(loiter_at: dict[int, tuple[str, float, float, int]], labels: list[str],
+                  kept: list[str], notes: _Notes) -> tuple[Loiter, ...]:
+    """The loiters of the points that survive the merge, by their index among them."""
+    out = []
+    index = {lab: k for k, lab in enumerate(kept)}
+    for i, (kind, amount, radius, direction) in sorted(loiter_at.items()):
+        k = index.get(labels[i])
+        if k is None:
+            notes.add("loiters not flown (merged into the point before)", labels[i])
+            continue
+        out.append(Loiter(k, kind, amount, radius, direction))
+    return tuple(out)
 
 
 def _distance_from(home: Origin, lat: np.ndarray, lon: np.ndarray) -> np.ndarray:

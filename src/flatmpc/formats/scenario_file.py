@@ -32,6 +32,7 @@ import numpy as np
 
 from flatmpc.errors import ScenarioError
 from flatmpc.geo import Origin
+from flatmpc.planning.loiters import expand_loiters
 from flatmpc.settings.profiles import profile_limits
 from flatmpc.settings import (ControllerSettings, Event, Limits, Mission, MovingTarget,
                               PlannerSettings, Scenario, SimulationSettings, Wind)
@@ -141,6 +142,9 @@ def parse_scenario(data: Mapping[str, Any], name: str = "scenario", source: str 
             if speed is not None and "cruise_speed" not in data.get("planner", {}):
                 planner = replace(planner, cruise_speed=speed)
             notes = list(mfile.notes) + ([note] if note and planner.cruise_speed == speed else [])
+            mission, loiter_notes = expand_loiters(mission, mfile.loiters, limits,
+                                                   planner.cruise_speed)
+            notes += loiter_notes
             if notes:
                 warnings = (f"{Path(mfile.source).name}: {'; '.join(notes)}",)
 
@@ -252,9 +256,11 @@ def _from_mission_file(path: Path, spec: str, profile: str | None = None) -> Sce
     mf = read_mission_file(path)
     limits = Limits() if profile is None else profile_limits(profile, "--profile")
     speed, note = _file_cruise_speed(mf, limits)
-    notes = list(mf.notes) + ([note] if note else [])
+    mission, loiter_notes = expand_loiters(Mission(mf.start, mf.waypoints, labels=mf.labels),
+                                           mf.loiters, limits, speed)
+    notes = list(mf.notes) + ([note] if note else []) + loiter_notes
     warnings = (f"{path.name}: {'; '.join(notes)}",) if notes else ()
-    return Scenario(path.stem, Mission(mf.start, mf.waypoints, labels=mf.labels), limits,
+    return Scenario(path.stem, mission, limits,
                     planner=PlannerSettings(cruise_speed=speed), source=spec, origin=mf.origin,
                     warnings=warnings)
 

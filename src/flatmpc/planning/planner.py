@@ -602,6 +602,7 @@ def _plan_with_detours(mission: Mission, limits: Limits, settings: PlannerSettin
         d01 = points[1, :2] - points[0, :2]
         heading0 = math.atan2(d01[1], d01[0])
     forced: dict[int, _Need] = {}
+    probe: float | None = None
     for _round in range(_DETOUR_ROUNDS + 1):
         detours = find_detours(points, heading0, limits, mission.point_name, forced)
         if not detours:
@@ -614,15 +615,19 @@ def _plan_with_detours(mission: Mission, limits: Limits, settings: PlannerSettin
                       f"{mission.point_name(-i)}" for i in src[1:]]
             trial = dataclasses.replace(mission, waypoints=aug[1:], labels=tuple(labels))
         try:
-            p = _plan(trial, limits, settings, start_flags, start_climb)
+            # a retry first checks the speed that came closest before (the whole speed
+            # search again only once that one verifies)
+            p = _plan(trial, limits, settings, start_flags, start_climb, probe)
         except InfeasibleTrajectoryError as e:
+            if math.isfinite(e.cruise_speed):
+                probe = e.cruise_speed
             if _round == _DETOUR_ROUNDS or not _force_detours(e, src, points, forced):
                 if not detours:
                     raise
                 raise InfeasibleTrajectoryError(
                     f"{e} (with {len(detours)} detour(s) added: "
                     f"{'; '.join(d.describe() for d in detours)})", constraint=e.constraint,
-                    waypoint=e.waypoint, excess=e.excess) from e
+                    waypoint=e.waypoint, excess=e.excess, cruise_speed=e.cruise_speed) from e
             continue
         if not detours:
             return p
@@ -667,7 +672,11 @@ def _force_detours(err: InfeasibleTrajectoryError, src: np.ndarray, points: np.n
 
 
 def _plan(mission: Mission, limits: Limits, settings: PlannerSettings,
-          start_flags: np.ndarray | None, start_climb: tuple[float, float] | None) -> Plan:
+          start_flags: np.ndarray | None, start_climb: tuple[float, float] | None,
+          probe: float | None = None) -> Plan:
+    """The planner proper (see the module docstring). With ``probe`` (a cruise speed) only
+    that speed is tried first and nothing else if it fails: a cheap check of whether
+    new detours helped, where the speed that came closest before is the one to try."""
     t_start = time.perf_counter()
     points = np.vstack([mission.start[None, :2], mission.waypoints[:, :2]])
     _validate(points)
@@ -753,8 +762,8 @@ def _plan(mission: Mission, limits: Limits, settings: PlannerSettings,
         # the given (or mid-range) cruise speed; if that allocation does not verify, the
         # nearest speeds to it, alternately slower and faster
         v0 = settings.cruise_speed if settings.cruise_speed is not None else 0.5 * (vmin + vmax)
-        for f in _SMOOTH_STEPS:
-            v = min(max(v0 * (1.0 + f), vmin), vmax)
+        for f in (_SMOOTH_STEPS if probe is None else (0.0,)):
+            v = min(max(v0 * (1.0 + f), vmin), vmax) if probe is None else probe
             res = run(v)
             if res[1].ok:
                 best = (v, res)
@@ -770,6 +779,8 @@ def _plan(mission: Mission, limits: Limits, settings: PlannerSettings,
         candidates = [hi] + [lo_box + f * (hi - lo_box) for f in _SPEED_FRACTIONS]
         if speed0 is not None:   # a given start speed: cruising at it needs no speed change
             candidates.insert(0, min(max(speed0, lo_v), hi))
+        if probe is not None:
+            candidates = [probe]
         for v in candidates:
             res = run(v)
             if res[1].ok:
@@ -821,7 +832,7 @@ def _raise_infeasible(traj: Trajectory, rep: VerificationReport, limits: Limits,
            f"({v_closest:.2f} m/s) exceeds it by {rep.excess[name]:.4g} {unit}")
     hint = _short_leg_hint(traj.waypoints[:, :2], wp, limits, name_of)
     raise InfeasibleTrajectoryError(msg + (f"; {hint}" if hint else ""), constraint=name,
-                                    waypoint=wp, excess=rep.excess[name])
+                                    waypoint=wp, excess=rep.excess[name], cruise_speed=v_closest)
 
 
 def _short_leg_hint(points: np.ndarray, wp: int, limits: Limits,
