@@ -114,5 +114,22 @@ def test_a_mission_with_loiters_flies_through_every_circle_point(tmp_path):
     assert len(met.waypoint_miss_m) == len(sc.mission.waypoints)
 
 
+def test_hold_s_holds_an_unlimited_loiter_and_belongs_to_a_mission_file(tmp_path):
+    from flatmpc.errors import ScenarioError
+    from flatmpc.formats.scenario_file import parse_scenario
+
+    f = tmp_path / "hold.waypoints"
+    f.write_text(WPL.replace("5\t0\t3\t16\t", "5\t0\t3\t17\t"))   # the last: LOITER_UNLIM
+    one = parse_scenario({"mission": {"file": str(f)}, "limits": {"profile": "arduplane"}})
+    held = parse_scenario({"mission": {"file": str(f), "hold_s": 300.0},
+                           "limits": {"profile": "arduplane"}})
+    n1 = sum("row 5 (loiter" in x for x in one.mission.labels)
+    n2 = sum("row 5 (loiter" in x for x in held.mission.labels)
+    r, v = loiter_radius(AP), 0.5 * (AP.airspeed_min + AP.airspeed_max)
+    assert n1 == 7 and n2 == math.ceil(6 * 300.0 * v / (2 * math.pi * r)) + 1
+    with pytest.raises(ScenarioError, match=r"mission.hold_s: only for a mission file"):
+        parse_scenario({"mission": {"start": [0, 0, 100], "waypoints": [[500, 0]], "hold_s": 9}})
+
+
 def test_default_limits_widen_the_loiter_to_the_aerosonde_radius():
     assert loiter_radius(Limits()) > 150.0

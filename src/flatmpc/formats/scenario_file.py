@@ -41,7 +41,8 @@ from flatmpc.validate import number, points, table, vector
 __all__ = ["builtin_names", "load_scenario", "parse_scenario"]
 
 # --------------------------------------------------------------------------- parsing
-_MISSION_KEYS = {"start", "start_heading", "start_airspeed", "waypoints", "file", "origin"}
+_MISSION_KEYS = {"start", "start_heading", "start_airspeed", "waypoints", "file", "origin",
+                 "hold_s"}
 _LIMIT_KEYS = {"profile", "airspeed", "bank", "airspeed_rate", "bank_rate", "climb_rate",
                "sink_rate", "vertical_accel"}
 _SIM_KEYS = {"wind", "wind_speed", "wind_from_deg", "plant", "gusts", "seed", "margin_s",
@@ -110,6 +111,9 @@ def parse_scenario(data: Mapping[str, Any], name: str = "scenario", source: str 
             mission, mfile = _file_mission(m, None if base_dir is None else Path(base_dir))
             origin = mfile.origin
         else:
+            if "hold_s" in m:
+                raise ScenarioError("mission.hold_s: only for a mission file (how long its "
+                                    "NAV_LOITER_UNLIM is held)")
             for k in ("start", "waypoints"):
                 if k not in m:
                     raise ScenarioError(f"mission.{k}: missing key")
@@ -142,8 +146,10 @@ def parse_scenario(data: Mapping[str, Any], name: str = "scenario", source: str 
             if speed is not None and "cruise_speed" not in data.get("planner", {}):
                 planner = replace(planner, cruise_speed=speed)
             notes = list(mfile.notes) + ([note] if note and planner.cruise_speed == speed else [])
+            hold = (number("mission.hold_s", m["hold_s"], lo=0.0, lo_open=True)
+                    if "hold_s" in m else None)
             mission, loiter_notes = expand_loiters(mission, mfile.loiters, limits,
-                                                   planner.cruise_speed)
+                                                   planner.cruise_speed, hold)
             notes += loiter_notes
             if notes:
                 warnings = (f"{Path(mfile.source).name}: {'; '.join(notes)}",)

@@ -10,7 +10,8 @@ of the circle nearest the point before it, so that the planner passes them as wa
 * time: the turns its time lasts at the cruise speed;
 * to altitude: a helix from the altitude of the point before to the item's, as many turns
   as the climb or sink limit needs at the cruise speed (at least one);
-* unlimited: one turn, then the mission ends there (the autopilot would hold).
+* unlimited: the mission ends there, after ``hold_s`` seconds of holding at the cruise
+  speed (default: one turn; the autopilot would hold until told otherwise).
 
 A radius of 0 (the autopilot's default) or one tighter than the vehicle turns comfortably
 is the vehicle's loiter radius: a coordinated turn at mid-range airspeed and half the bank
@@ -67,7 +68,8 @@ def loiter_radius(limits: Limits) -> float:
 
 
 def expand_loiters(mission: Mission, loiters: tuple[Loiter, ...] | list[Loiter], limits: Limits,
-                   cruise_speed: float | None = None) -> tuple[Mission, list[str]]:
+                   cruise_speed: float | None = None,
+                   hold_s: float | None = None) -> tuple[Mission, list[str]]:
     """The mission with each loiter's centre replaced by points on its circle.
 
     Parameters
@@ -80,6 +82,9 @@ def expand_loiters(mission: Mission, loiters: tuple[Loiter, ...] | list[Loiter],
         The vehicle's limits (the default radius, the climb of a loiter to altitude).
     cruise_speed : float, optional
         The speed the loiter's time and climb are counted at (default: mid-range).
+    hold_s : float, optional
+        How long an unlimited loiter is held before the mission ends [s] (default: one
+        turn).
 
     Returns
     -------
@@ -121,8 +126,8 @@ def expand_loiters(mission: Mission, loiters: tuple[Loiter, ...] | list[Loiter],
             rate = limits.climb_rate if h > h_prev else limits.sink_rate
             need = _CLIMB_RESERVE * abs(h - h_prev) / rate * v
             turns = max(1, math.ceil(need / (2 * math.pi * radius)))
-        else:   # unlimited: one turn, then the mission ends (the autopilot holds)
-            turns = 1.0
+        else:   # unlimited: held, then the mission ends (the autopilot would hold on)
+            turns = 1.0 if hold_s is None else max(hold_s * v / (2 * math.pi * radius), 0.25)
         start_h = h_prev if lo.kind == "to_altitude" else h
         theta0 = math.atan2(prev[1] - w[1], prev[0] - w[0])
         circle = circle_points((float(w[0]), float(w[1])), radius, lo.direction, theta0, turns,
