@@ -136,11 +136,15 @@ def test_a_mission_that_plans_as_written_gets_no_detour():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("case", ["hairpin", "climb"])
+@pytest.mark.parametrize("case", ["hairpin", "climb", "survey"])
 def test_a_mission_with_detours_flies_within_2_m_of_every_waypoint(case):
     if case == "hairpin":
         data = {"mission": {"start": [0, 0, 100], "start_heading": 0.0,
                             "waypoints": [[400, 0], [400, 20], [0, 20]]}}
+    elif case == "survey":   # lanes 30 m apart, a figure-eight of loops at the default limits
+        data = {"mission": {"start": [-200, 0, 100], "start_heading": 0.0,
+                            "waypoints": [[0, 0], [300, 0], [300, 30], [0, 30], [0, 60],
+                                          [300, 60], [300, 90], [0, 90]]}}
     else:
         data = {"mission": {"start": [0, 0, 100], "start_heading": 0.0,
                             "waypoints": [[300, 0, 400], [600, 0, 400]]},
@@ -177,6 +181,23 @@ def test_random_short_legs_plan_with_detours_or_refuse_with_a_reason(wps):
         return
     _assert_passes_its_own_waypoints(p, m)
     assert verify(p.trajectory, ARDUPLANE, points_per_span=100).ok
+
+
+def test_a_leg_longer_than_200_km_is_refused_naming_its_point():
+    m = Mission(np.array([0.0, 0.0, 100.0]), np.array([[500.0, 0.0], [500.0, 3.0e5]]),
+                labels=("row 1", "row 2"))
+    with pytest.raises(ScenarioError, match=r"^row 2: 300 km from the point before; expected "
+                                            r"legs of at most 200 km"):
+        plan(m)
+
+
+def test_a_floor_warns_of_the_waypoints_below_it():
+    sc = parse_scenario({"mission": {"start": [0, 0, 100], "floor_m": 50,
+                                     "waypoints": [[500, 0, 60], [900, 0, 20], [900, 500, 30]]}})
+    assert sc.warnings == ("waypoints below mission.floor_m = 50 m: waypoint 1 at 20 m, "
+                           "waypoint 2 at 30 m",)
+    assert parse_scenario({"mission": {"start": [0, 0, 100], "floor_m": 10,
+                                       "waypoints": [[500, 0, 60]]}}).warnings == ()
 
 
 # -------------------------------------------------------------------- profiles

@@ -42,7 +42,7 @@ __all__ = ["builtin_names", "load_scenario", "parse_scenario"]
 
 # --------------------------------------------------------------------------- parsing
 _MISSION_KEYS = {"start", "start_heading", "start_airspeed", "waypoints", "file", "origin",
-                 "hold_s"}
+                 "hold_s", "floor_m"}
 _LIMIT_KEYS = {"profile", "airspeed", "bank", "airspeed_rate", "bank_rate", "climb_rate",
                "sink_rate", "vertical_accel"}
 _SIM_KEYS = {"wind", "wind_speed", "wind_from_deg", "plant", "gusts", "seed", "margin_s",
@@ -153,6 +153,13 @@ def parse_scenario(data: Mapping[str, Any], name: str = "scenario", source: str 
             notes += loiter_notes
             if notes:
                 warnings = (f"{Path(mfile.source).name}: {'; '.join(notes)}",)
+        if "floor_m" in m:
+            floor = number("mission.floor_m", m["floor_m"])
+            low = [f"{mission.point_name(i + 1)} at {h:.0f} m"
+                   for i, h in enumerate(mission.waypoints[:, 2]) if h < floor]
+            if low:
+                shown = ", ".join(low[:6]) + (f" and {len(low) - 6} more" if len(low) > 6 else "")
+                warnings += (f"waypoints below mission.floor_m = {floor:g} m: {shown}",)
 
         st = dict(table("simulation", data.get("simulation", {}), _SIM_KEYS))
         wind = Wind()

@@ -103,6 +103,7 @@ _LENGTH_PASSES = 2              # arc-length passes after a verified attempt
 _NEAR_MISS = 0.1                # relative excess below which a failed attempt is retried
 _DENSE_MAX = 240              # unknowns up to which the KKT system is solved dense
 _MIN_SEGMENT_M = 1.0          # consecutive waypoints closer than this are duplicates
+_MAX_LEG_M = 200e3            # a leg longer than this is refused as a mistake
 _DETOUR_ROUNDS = 4            # refusals after which detours are widened no more
 _DETOUR_SCALE_MAX = 4.0       # widest turn detour, times its first radius
 
@@ -141,7 +142,7 @@ class Plan:
 
 
 # ----------------------------------------------------------------------------- checks
-def _validate(points: np.ndarray) -> None:
+def _validate(points: np.ndarray, name_of: Callable[[int], str] | None = None) -> None:
     if points.shape[0] < 2:
         raise ScenarioError("mission.waypoints: expected at least one waypoint besides the start")
     if not np.all(np.isfinite(points)):
@@ -155,6 +156,11 @@ def _validate(points: np.ndarray) -> None:
             raise ScenarioError(
                 f"mission.waypoints[{i}]: duplicate of {what} (only {L:.3g} m apart; "
                 f"expected consecutive points at least {_MIN_SEGMENT_M} m apart)")
+        if L > _MAX_LEG_M:
+            where = name_of(i + 1) if name_of is not None else f"mission.waypoints[{i}]"
+            raise ScenarioError(
+                f"{where}: {L / 1e3:.0f} km from the point before; expected legs of at most "
+                f"{_MAX_LEG_M / 1e3:.0f} km (a mistyped coordinate or unit?)")
 
 
 # ------------------------------------------------------------------------------ the QP
@@ -592,7 +598,7 @@ def _plan_with_detours(mission: Mission, limits: Limits, settings: PlannerSettin
     ``_DETOUR_ROUNDS`` times. The trajectory keeps only the mission's own waypoints."""
     t_start = time.perf_counter()
     points = np.vstack([mission.start[None, :], mission.waypoints])
-    _validate(points[:, :2])
+    _validate(points[:, :2], mission.point_name)
     if start_flags is not None:
         sf = np.asarray(start_flags, float)
         heading0 = math.atan2(sf[0][1], sf[0][0]) if sf.shape == (3, 2) else 0.0
@@ -679,7 +685,7 @@ def _plan(mission: Mission, limits: Limits, settings: PlannerSettings,
     new detours helped, where the speed that came closest before is the one to try."""
     t_start = time.perf_counter()
     points = np.vstack([mission.start[None, :2], mission.waypoints[:, :2]])
-    _validate(points)
+    _validate(points, mission.point_name)
     speed0 = mission.start_airspeed
     if start_flags is not None:
         start_flags = np.asarray(start_flags, float)
