@@ -226,3 +226,16 @@ def test_the_cli_reports_detours_as_warning_lines_and_in_the_json(tmp_path, caps
     assert "no trajectory meets" in capsys.readouterr().err
     assert main(["trajectory", str(f), "--json", "--profile", "arduplane"]) == 0
     assert json.loads(capsys.readouterr().out)["detours"] == []
+
+
+@pytest.mark.slow
+def test_simulate_reports_the_detours_it_flew(tmp_path, capsys):
+    f = tmp_path / "hairpin.toml"
+    f.write_text('[mission]\nstart = [0, 0, 100]\nstart_heading = 0.0\n'
+                 'waypoints = [[400, 0], [400, 20], [0, 20]]\n')
+    assert main(["simulate", str(f), "--plant", "3dof", "--mode", "path", "--json"]) == 0
+    out, err = capsys.readouterr()
+    summary = json.loads(out)
+    assert [d["kind"] for d in summary["detours"]] == ["turn"]
+    assert summary["completed"] and summary["max_waypoint_miss_m"] < 2.0
+    assert "flatmpc simulate: warning: detour between waypoint 0 and waypoint 1" in err

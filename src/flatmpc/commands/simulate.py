@@ -141,7 +141,7 @@ def _override(sc: Any, args: argparse.Namespace) -> Any:
 
 def run(args: argparse.Namespace) -> int:
     from flatmpc.control.modes import MODES
-    from flatmpc.planning.planner import plan_scenario
+    from flatmpc.planning.planner import plan
     from flatmpc.formats.scenario_file import load_scenario
 
     from flatmpc.commands import print_warnings
@@ -165,7 +165,8 @@ def run(args: argparse.Namespace) -> int:
 
         make_controller(args.mode, sc, None)  # type: ignore[arg-type]  # raises "not available yet"
     start, heading = parse_start(args.start) if args.start is not None else (None, None)
-    traj = plan_scenario(sc)
+    planned = plan(sc.mission, sc.limits, sc.planner)
+    traj = planned.trajectory.with_origin(sc.origin)
     if args.controller is not None:
         from flatmpc.codegen.compiled import manifest_mismatches
 
@@ -178,6 +179,8 @@ def run(args: argparse.Namespace) -> int:
         summary["controller"] = {"compiled": str(args.controller)}
     if sc.origin is not None:
         summary["origin"] = sc.origin.as_dict()
+    if planned.detours:
+        summary["detours"] = [d.as_dict() for d in planned.detours]
     attempts = replan_attempts(res.meta)
     if attempts is not None:
         summary["replans"] = attempts
