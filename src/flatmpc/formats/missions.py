@@ -411,12 +411,13 @@ class _Notes:
             wheres.append(where)
 
     def lines(self) -> list[str]:
-        return [f"{kind}: " + ", ".join(f"{what} at {_short(w)}" if w else what
+        return [f"{kind}: " + ", ".join(f"{what} at {short_list(w)}" if w else what
                                         for what, w in whats.items())
                 for kind, whats in self._d.items()]
 
 
-def _short(wheres: Sequence[str], n: int = 6) -> str:
+def short_list(wheres: Sequence[str], n: int = 6) -> str:
+    """The first ``n`` of ``wheres`` joined by commas, and how many more (for warnings)."""
     return ", ".join(wheres[:n]) + (f" and {len(wheres) - n} more" if len(wheres) > n else "")
 
 
@@ -513,7 +514,7 @@ def _build(source: str, home: Origin, origin: Origin | None, items: list[_Item],
     labels: list[str] = []
     takeoff_alt: float | None = None              # AMSL
     speeds: list[tuple[int, float, str]] = []     # (waypoints read before it, speed, where)
-    loiter_at: dict[int, tuple[str, float, float, int]] = {}   # geo index -> _loiter()
+    loiters_read: list[Loiter] = []               # at their index among the points read
     end: str | None = None
     for it in _unroll(items, notes):
         c = it.command
@@ -538,7 +539,7 @@ def _build(source: str, home: Origin, origin: Origin | None, items: list[_Item],
                 geo.append(_position(it, home, notes))
             labels.append(it.where)
             if c in _LOITERS:
-                loiter_at[len(geo) - 1] = _loiter(it, c)
+                loiters_read.append(_loiter(it, c, len(geo) - 1))
             if c == _LOITER_UNLIM:
                 notes.add("held for one turn, then the mission ends", _cmd(c), it.where)
                 end = _cmd(c)               # the autopilot holds there: the mission ends
@@ -597,7 +598,7 @@ def _build(source: str, home: Origin, origin: Origin | None, items: list[_Item],
     start_alt = (takeoff_alt if takeoff_alt is not None else g[0, 2]) - frame.alt_m
     start = np.array([float(hn), float(he), start_alt]) + 0.0   # no -0.0 at the home
     pts, kept, first_leg = _merge(start, np.column_stack([n, e, up]), labels, notes)
-    loiters = _kept_loiters(loiter_at, labels, kept, notes)
+    loiters = _kept_loiters(loiters_read, labels, kept, notes)
     if len(pts) == 0:
         raise ScenarioError(f"mission.items: every waypoint is within {MERGE_RADIUS_M:g} m of the "
                             f"home position: nothing to fly")
@@ -606,8 +607,8 @@ def _build(source: str, home: Origin, origin: Origin | None, items: list[_Item],
                        loiters)
 
 
-def _loiter(it: _Item, c: int) -> tuple[str, float, float, int]:
-    """``(kind, amount, radius, direction)`` of a loiter item: MAVLink's LOITER_TURNS
+def _loiter(it: _Item, c: int, index: int) -> Loiter:
+    """The loiter of item ``it`` (command ``c``) at point ``index``: MAVLink's LOITER_TURNS
     (param1 turns, param3 radius), LOITER_TIME (param1 s, param3 radius), LOITER_TO_ALT
     (param2 radius), LOITER_UNLIM (param3 radius); a negative radius turns
     counter-clockwise, 0 is the vehicle's default (clockwise)."""
@@ -616,20 +617,20 @@ def _loiter(it: _Item, c: int) -> tuple[str, float, float, int]:
     r = r if math.isfinite(r) else 0.0
     kind = {18: "turns", 19: "time", 31: "to_altitude", 17: "unlimited"}[c]
     amount = p[0] if kind in ("turns", "time") and math.isfinite(p[0]) else 0.0
-    return kind, float(amount), abs(float(r)), -1 if r < 0 else 1
+    return Loiter(index, kind, float(amount), abs(float(r)), -1 if r < 0 else 1)
 
 
-def _kept_loiters(loiter_at: dict[int, tuple[str, float, float, int]], labels: list[str],
-                  kept: list[str], notes: _Notes) -> tuple[Loiter, ...]:
+def _kept_loiters(loiters: list[Loiter], labels: list[str], kept: list[str],
+                  notes: _Notes) -> tuple[Loiter, ...]:
     """The loiters of the points that survive the merge, by their index among them."""
     out = []
     index = {lab: k for k, lab in enumerate(kept)}
-    for i, (kind, amount, radius, direction) in sorted(loiter_at.items()):
-        k = index.get(labels[i])
+    for lo in loiters:
+        k = index.get(labels[lo.waypoint])
         if k is None:
-            notes.add("loiters not flown (merged into the point before)", labels[i])
+            notes.add("loiters not flown (merged into the point before)", labels[lo.waypoint])
             continue
-        out.append(Loiter(k, kind, amount, radius, direction))
+        out.append(replace(lo, waypoint=k))
     return tuple(out)
 
 

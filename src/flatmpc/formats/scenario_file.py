@@ -158,8 +158,10 @@ def parse_scenario(data: Mapping[str, Any], name: str = "scenario", source: str 
             low = [f"{mission.point_name(i + 1)} at {h:.0f} m"
                    for i, h in enumerate(mission.waypoints[:, 2]) if h < floor]
             if low:
-                shown = ", ".join(low[:6]) + (f" and {len(low) - 6} more" if len(low) > 6 else "")
-                warnings += (f"waypoints below mission.floor_m = {floor:g} m: {shown}",)
+                from flatmpc.formats.missions import short_list
+
+                warnings += (f"waypoints below mission.floor_m = {floor:g} m: "
+                             f"{short_list(low)}",)
 
         st = dict(table("simulation", data.get("simulation", {}), _SIM_KEYS))
         wind = Wind()

@@ -30,11 +30,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from flatmpc.models.uav3dof import G
+from flatmpc.planning.altitude import VerticalSpec
 from flatmpc.planning.dubins import dubins_path
 from flatmpc.settings.limits import Limits
 
-__all__ = ["Detour", "circle_points", "find_detours", "insert_detours", "point_headings",
-           "turn_radius"]
+__all__ = ["Detour", "LegNeeds", "circle_points", "comfortable_radius", "find_detours",
+           "insert_detours", "point_headings", "turn_radius"]
 
 _SHARP_TURN = 2.0 * math.pi / 3      # a waypoint turning more keeps its incoming heading
 _VIA_MAX_ANGLE = math.pi / 2         # largest arc between via points [rad]
@@ -163,14 +164,23 @@ def point_headings(points: np.ndarray, heading0: float) -> np.ndarray:
 
 
 @dataclass
-class _Need:
+class LegNeeds:
+    """What one leg needs, as the geometry found it and the planner's retries widened it."""
+
     turn_scale: float = 0.0     # 0: no turn detour; else factor on the detour radius
     extra_turns: int = 0        # helix turns beyond the first estimate
     helix: bool = False
 
 
+def comfortable_radius(limits: Limits) -> float:
+    """The radius the vehicle circles at comfortably: a coordinated turn at mid-range
+    airspeed and half the bank limit [m] (the detours' circles, the loiters' default)."""
+    return turn_radius(0.5 * (limits.airspeed_min + limits.airspeed_max),
+                       _DETOUR_BANK * limits.bank)
+
+
 def find_detours(points: np.ndarray, heading0: float, limits: Limits,
-                 name_of: Callable[[int], str], forced: dict[int, _Need] | None = None,
+                 name_of: Callable[[int], str], forced: dict[int, LegNeeds] | None = None,
                  ) -> list[Detour]:
     """The detours a mission needs before any planning (and those ``forced`` by earlier
     refusals).
@@ -200,32 +210,35 @@ def find_detours(points: np.ndarray, heading0: float, limits: Limits,
     psi = point_headings(points, heading0)
     r_tight = turn_radius(limits.airspeed_min, limits.bank)
     v_design = 0.5 * (limits.airspeed_min + limits.airspeed_max)
-    r_design = max(turn_radius(v_design, _DETOUR_BANK * limits.bank), 1.2 * r_tight)
+    r_design = max(comfortable_radius(limits), 1.2 * r_tight)
     chord = np.hypot(*np.diff(points[:, :2], axis=0).T)
-    dh = np.diff(points[:, 2])
-    rate = np.where(dh > 0, limits.climb_rate, limits.sink_rate)
-    need_min = 1.1 * np.abs(dh) / rate * limits.airspeed_min   # as vertical_spec refuses
+    # each leg's least climb time at the climb or sink limit (the planner's own bound);
+    # a helix where its path at the slowest airspeed exceeds 1.5 chords, which flags
+    # every leg vertical_spec refuses (that check leaves out the 10 % reserve)
+    t_climb = VerticalSpec(points[:, 2], 0.0, 0.0, limits).min_durations(0.0)
     out = []
     for i in range(len(points) - 1):
-        need = forced.setdefault(i, _Need())
+        need = forced.setdefault(i, LegNeeds())
         a = (float(points[i, 0]), float(points[i, 1]), float(psi[i]))
         b = (float(points[i + 1, 0]), float(points[i + 1, 1]), float(psi[i + 1]))
         if need.turn_scale == 0.0:
             tight = dubins_path(a, b, r_tight)
-            own = abs(_wrap(math.atan2(b[1] - a[1], b[0] - a[0]) - a[2])) + abs(
-                _wrap(b[2] - math.atan2(b[1] - a[1], b[0] - a[0])))
+            chi = math.atan2(b[1] - a[1], b[0] - a[0])
+            own = abs(_wrap(chi - a[2])) + abs(_wrap(b[2] - chi))
             if tight.turning > own + _LOOP_SLACK:
                 need.turn_scale = 1.0
-        if need_min[i] > 1.5 * chord[i]:
+        if t_climb[i] * limits.airspeed_min > 1.5 * chord[i]:
             need.helix = True
         if need.turn_scale == 0.0 and not need.helix and need.extra_turns == 0:
             continue
-        out.append(_build(i, points, a, b, r_design, need, limits, v_design, name_of))
+        out.append(_build(i, points, a, b, r_design, need, limits, v_design, float(t_climb[i]),
+                          name_of))
     return out
 
 
-def _build(i: int, points: np.ndarray, a: tuple, b: tuple, r_design: float, need: _Need,
-           limits: Limits, v_design: float, name_of: Callable[[int], str]) -> Detour:
+def _build(i: int, points: np.ndarray, a: tuple, b: tuple, r_design: float, need: LegNeeds,
+           limits: Limits, v_design: float, t_climb: float,
+           name_of: Callable[[int], str]) -> Detour:
     h0, h1 = float(points[i, 2]), float(points[i + 1, 2])
     chord = math.hypot(b[0] - a[0], b[1] - a[1])
     radius = r_design * max(need.turn_scale, 1.0)
@@ -254,8 +267,7 @@ def _build(i: int, points: np.ndarray, a: tuple, b: tuple, r_design: float, need
     helix_pts = np.zeros((0, 2))
     helix_s = np.zeros(0)
     if need.helix or need.extra_turns:
-        rate = limits.climb_rate if dh > 0 else limits.sink_rate
-        need_len = _CLIMB_RESERVE * 1.1 * abs(dh) / rate * v_design
+        need_len = _CLIMB_RESERVE * t_climb * v_design
         turns = max(1, int(math.ceil((need_len - length) / (2 * math.pi * radius)))) + need.extra_turns
         at_start = dh >= 0
         x, y, psi = a if at_start else b
@@ -289,8 +301,7 @@ def _build(i: int, points: np.ndarray, a: tuple, b: tuple, r_design: float, need
                        f"bank and bank-rate limits")
     if turns:
         reasons.append(f"the {'climb' if dh > 0 else 'descent'} of {abs(dh):.0f} m needs "
-                       f"{1.1 * abs(dh) / (limits.climb_rate if dh > 0 else limits.sink_rate):.0f} s "
-                       f"at the {'climb' if dh > 0 else 'sink'} limit")
+                       f"{t_climb:.0f} s at the {'climb' if dh > 0 else 'sink'} limit")
     return Detour(kind, i, name_of(i), name_of(i + 1), "; ".join(reasons), float(radius), int(turns),
                   float(length - chord), np.column_stack([all_xy, alts]))
 

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from flatmpc.planning.detours import circle_points, turn_radius
+from flatmpc.planning.detours import circle_points, comfortable_radius
 from flatmpc.settings.limits import Limits
 from flatmpc.settings.scenario import Mission
 
@@ -64,7 +64,7 @@ class Loiter:
 def loiter_radius(limits: Limits) -> float:
     """The vehicle's loiter radius: a coordinated turn at mid-range airspeed and half the
     bank limit [m]."""
-    return turn_radius(0.5 * (limits.airspeed_min + limits.airspeed_max), 0.5 * limits.bank)
+    return comfortable_radius(limits)
 
 
 def expand_loiters(mission: Mission, loiters: tuple[Loiter, ...] | list[Loiter], limits: Limits,

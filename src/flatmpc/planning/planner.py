@@ -67,7 +67,8 @@ import scipy.sparse.linalg as spla
 from scipy.interpolate import BSpline
 
 from flatmpc.planning.altitude import VerticalSpec, altitude_profile, vertical_spec
-from flatmpc.planning.detours import Detour, _Need, find_detours, insert_detours
+from flatmpc.planning.detours import (Detour, LegNeeds, find_detours, insert_detours,
+                                     turn_radius)
 from flatmpc.errors import DetourWarning, InfeasibleTrajectoryError, ScenarioError
 from flatmpc.settings.limits import Limits
 from flatmpc.models.uav3dof import G, UAV3DOF
@@ -440,7 +441,7 @@ def _initial_lengths(points: np.ndarray, heading0: float, chord: np.ndarray, lim
     incoming = np.concatenate([[heading0], psi[:-1]])
     dpsi = np.abs((psi - incoming + np.pi) % (2 * np.pi) - np.pi)
     v = 0.5 * (limits.airspeed_min + limits.airspeed_max)
-    radius = 2.0 * v * v / (G * math.tan(limits.bank))
+    radius = 2.0 * turn_radius(v, limits.bank)
     return chord + radius * (dpsi - np.sin(dpsi)) + 0.02 * chord
 
 
@@ -599,17 +600,11 @@ def _plan_with_detours(mission: Mission, limits: Limits, settings: PlannerSettin
     t_start = time.perf_counter()
     points = np.vstack([mission.start[None, :], mission.waypoints])
     _validate(points[:, :2], mission.point_name)
-    if start_flags is not None:
-        sf = np.asarray(start_flags, float)
-        heading0 = math.atan2(sf[0][1], sf[0][0]) if sf.shape == (3, 2) else 0.0
-    elif mission.start_heading is not None:
-        heading0 = float(mission.start_heading)
-    else:
-        d01 = points[1, :2] - points[0, :2]
-        heading0 = math.atan2(d01[1], d01[0])
-    forced: dict[int, _Need] = {}
+    heading0 = _start_heading(mission, start_flags)
+    forced: dict[int, LegNeeds] = {}
     probe: float | None = None
-    for _round in range(_DETOUR_ROUNDS + 1):
+    rounds = 0
+    while True:
         detours = find_detours(points, heading0, limits, mission.point_name, forced)
         if not detours:
             trial = mission
@@ -627,13 +622,14 @@ def _plan_with_detours(mission: Mission, limits: Limits, settings: PlannerSettin
         except InfeasibleTrajectoryError as e:
             if math.isfinite(e.cruise_speed):
                 probe = e.cruise_speed
-            if _round == _DETOUR_ROUNDS or not _force_detours(e, src, points, forced):
+            if rounds == _DETOUR_ROUNDS or not _force_detours(e, src, points, forced):
                 if not detours:
                     raise
                 raise InfeasibleTrajectoryError(
                     f"{e} (with {len(detours)} detour(s) added: "
                     f"{'; '.join(d.describe() for d in detours)})", constraint=e.constraint,
                     waypoint=e.waypoint, excess=e.excess, cruise_speed=e.cruise_speed) from e
+            rounds += 1
             continue
         if not detours:
             return p
@@ -646,11 +642,24 @@ def _plan_with_detours(mission: Mission, limits: Limits, settings: PlannerSettin
                           origin=tr.origin)
         return Plan(traj, p.report, time.perf_counter() - t_start, p.cruise_speed, p.qp_solves,
                     dict(p.info), tuple(detours))
-    raise AssertionError("unreachable: the last round returns or raises")  # pragma: no cover
+
+
+def _start_heading(mission: Mission, start_flags: np.ndarray | None) -> float:
+    """The heading the flight starts with [rad]: the start flags' velocity when replanning
+    (flags of shape (3, 2)), else the mission's start heading, else toward its first
+    waypoint."""
+    if start_flags is not None:
+        sf = np.asarray(start_flags, float)
+        if sf.shape == (3, 2):
+            return math.atan2(sf[0, 1], sf[0, 0])
+    if mission.start_heading is not None:
+        return float(mission.start_heading)
+    d01 = mission.waypoints[0, :2] - mission.start[:2]
+    return math.atan2(d01[1], d01[0])
 
 
 def _force_detours(err: InfeasibleTrajectoryError, src: np.ndarray, points: np.ndarray,
-                   forced: dict[int, _Need]) -> bool:
+                   forced: dict[int, LegNeeds]) -> bool:
     """Widen or add the detours next to where a plan was refused (``err.waypoint``, an
     index into the planned points whose origins ``src`` gives); False when nothing is
     left to try there."""
@@ -662,7 +671,7 @@ def _force_detours(err: InfeasibleTrajectoryError, src: np.ndarray, points: np.n
     vertical = err.constraint in ("climb_rate", "sink_rate", "vertical_accel")
     changed = False
     for leg in legs:
-        need = forced.setdefault(leg, _Need())
+        need = forced.setdefault(leg, LegNeeds())
         climbs = points[leg + 1, 2] != points[leg, 2]
         # too slow on a leg that changes altitude: its climb takes longer than its path
         # lasts at the slowest airspeed, so it needs a longer path, not a wider turn
@@ -703,9 +712,7 @@ def _plan(mission: Mission, limits: Limits, settings: PlannerSettings,
     if v_start is not None and not (limits.airspeed_min <= v_start <= limits.airspeed_max):
         raise ScenarioError(f"mission.start_airspeed: {v_start} m/s is outside limits.airspeed "
                             f"[{limits.airspeed_min}, {limits.airspeed_max}]")
-    d01 = points[1] - points[0]
-    heading0 = (float(mission.start_heading) if mission.start_heading is not None
-                else math.atan2(d01[1], d01[0]))
+    heading0 = _start_heading(mission, None)
     chord = np.hypot(*np.diff(points, axis=0).T)
     vmin, vmax = limits.airspeed_min, limits.airspeed_max
     dv = vmax - vmin
@@ -717,8 +724,7 @@ def _plan(mission: Mission, limits: Limits, settings: PlannerSettings,
                                 f"limits.airspeed [{vmin}, {vmax}]")
     solves = 0
     best: tuple | None = None
-    L = _initial_lengths(points, heading0 if start_flags is None else
-                         math.atan2(start_flags[0][1], start_flags[0][0]), chord, limits)
+    L = _initial_lengths(points, _start_heading(mission, start_flags), chord, limits)
     vertical = vertical_spec(mission, limits, chord, start_climb)
 
     def run(v: float) -> tuple:
@@ -845,7 +851,7 @@ def _short_leg_hint(points: np.ndarray, wp: int, limits: Limits,
                     name_of: Callable[[int], str]) -> str:
     """Name a leg next to point ``wp`` that is shorter than the diameter of the tightest
     turn (at the slowest airspeed and the largest bank), with both numbers, or ``""``."""
-    diameter = 2.0 * limits.airspeed_min ** 2 / (G * math.tan(limits.bank))
+    diameter = 2.0 * turn_radius(limits.airspeed_min, limits.bank)
     legs = [(i, float(np.hypot(*(points[i + 1] - points[i]))))
             for i in range(max(0, wp - 2), min(len(points) - 1, wp + 2))]
     short = [(i, L) for i, L in legs if L < diameter]
