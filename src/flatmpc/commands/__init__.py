@@ -5,7 +5,31 @@ from __future__ import annotations
 import sys
 from typing import Any
 
-__all__ = ["add_profile_argument", "print_warnings"]
+__all__ = ["add_plant_arguments", "add_profile_argument", "plant_settings", "print_warnings"]
+
+
+def add_plant_arguments(p: Any, help: str = "simulation plant (default: the scenario's, 3dof)") -> None:
+    """``--plant 3dof|6dof|jsbsim`` and ``--aircraft NAME|DIR`` (the JSBSim aircraft)."""
+    from flatmpc.settings.scenario import PLANTS
+
+    p.add_argument("--plant", choices=PLANTS, default=None, help=help)
+    p.add_argument("--aircraft", metavar="NAME|DIR", default=None,
+                   help="the aircraft of --plant jsbsim: one of JSBSim's shipped aircraft "
+                        "(c172p, J3Cub, ...) or the path of a JSBSim aircraft folder (default: "
+                        "the scenario's simulation.aircraft, c172p)")
+
+
+def plant_settings(sim: Any, args: Any) -> Any:
+    """``sim`` (a :class:`~flatmpc.settings.scenario.SimulationSettings`) with the plant
+    and aircraft of ``--plant`` / ``--aircraft``; ``--aircraft`` alone implies jsbsim."""
+    import dataclasses
+
+    if args.aircraft is not None:
+        sim = dataclasses.replace(sim, aircraft=args.aircraft,
+                                  plant=args.plant or "jsbsim")
+    if args.plant is not None:
+        sim = dataclasses.replace(sim, plant=args.plant)
+    return sim
 
 
 def print_warnings(command: str, scenario: Any) -> None:

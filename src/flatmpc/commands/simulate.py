@@ -26,7 +26,7 @@ __all__ = ["add_parser", "make_plant", "parse_start", "rejection_warnings", "run
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    from flatmpc.commands import add_profile_argument
+    from flatmpc.commands import add_plant_arguments, add_profile_argument
 
     from flatmpc.control.modes import MODE_NAMES
 
@@ -39,8 +39,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     add_profile_argument(p)
     p.add_argument("--mode", default=None, choices=MODE_NAMES,
                    help="controller (default: tracking, or the mode of --controller)")
-    p.add_argument("--plant", choices=("3dof", "6dof"), default=None,
-                   help="simulation plant (default: the scenario's, 3dof)")
+    add_plant_arguments(p)
     p.add_argument("--wind", metavar="DX,DY|SPEED@FROM_DEG", default=None,
                    help="steady wind: components 'dx,dy' [m/s north,east] or a speed and the "
                         "direction it blows from, e.g. '5@90' (5 m/s from the east)")
@@ -51,7 +50,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "off-reference start without a heading flies the path's direction at its "
                         "closest point)")
     p.add_argument("--gusts", choices=("none", "light", "moderate"), default=None,
-                   help="Dryden turbulence preset on the 6-DOF plant (default: the scenario's, none)")
+                   help="turbulence preset: the 6-DOF plant's Dryden gusts or JSBSim's "
+                        "MIL-F-8785C turbulence (default: the scenario's, none)")
     p.add_argument("--seed", type=int, default=None, help="seed of the turbulence (default: the scenario's, 0)")
     p.add_argument("--noise", metavar="SX,SY,SPSI,SH,SVA,SPHI", default=None,
                    help="measurement noise standard deviations (m, rad, m/s)")
@@ -108,6 +108,8 @@ def rejection_warnings(attempts: Sequence[dict[str, Any]]) -> list[str]:
 
 
 def _override(sc: Any, args: argparse.Namespace) -> Any:
+    from flatmpc.commands import plant_settings
+
     from flatmpc.settings.wind import parse_wind
 
     sim = sc.simulation
@@ -117,8 +119,7 @@ def _override(sc: Any, args: argparse.Namespace) -> Any:
             raise ScenarioError(f"--wind: speed {w.speed:.2f} m/s must be below the minimum airspeed "
                                 f"{sc.limits.airspeed_min} m/s, or the vehicle cannot make headway")
         sim = dataclasses.replace(sim, wind=w)
-    if args.plant is not None:
-        sim = dataclasses.replace(sim, plant=args.plant)
+    sim = plant_settings(sim, args)
     if args.gusts is not None:
         sim = dataclasses.replace(sim, gusts=args.gusts)
     faults: dict[str, Any] = {}
@@ -179,6 +180,11 @@ def run(args: argparse.Namespace) -> int:
         summary["controller"] = {"compiled": str(args.controller)}
     if sc.origin is not None:
         summary["origin"] = sc.origin.as_dict()
+    if "autopilot" in res.meta:      # what the JSBSim plant's autopilot design found
+        summary["aircraft"] = sc.simulation.aircraft
+        summary["autopilot"] = res.meta["autopilot"].splitlines()
+        for line in summary["autopilot"]:
+            print(f"flatmpc simulate: {line}", file=sys.stderr)
     if planned.detours:
         summary["detours"] = [d.as_dict() for d in planned.detours]
     attempts = replan_attempts(res.meta)

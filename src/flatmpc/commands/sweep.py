@@ -10,6 +10,7 @@ syntax, collapsing rules, start files and the table format: :mod:`flatmpc.sweep`
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import contextlib
 import shlex
 import sys
@@ -40,7 +41,7 @@ OPTIONS = {
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    from flatmpc.commands import add_profile_argument
+    from flatmpc.commands import add_plant_arguments, add_profile_argument
 
     from flatmpc.control.modes import MODE_NAMES
 
@@ -58,8 +59,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--modes", default="tracking",
                    help=f"comma list of controllers from {', '.join(MODE_NAMES)} "
                         "(default: tracking)")
-    p.add_argument("--plant", choices=("3dof", "6dof"), default=None,
-                   help="simulation plant (default: the scenario's)")
+    add_plant_arguments(p, "simulation plant (default: the scenario's)")
     p.add_argument("--wind-speed", default="0", metavar="GRID",
                    help="steady wind speeds [m/s] (default: 0)")
     p.add_argument("--wind-from", default="0", metavar="GRID",
@@ -67,7 +67,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                         "a wind speed of 0 is flown once (default: 0)")
     p.add_argument("--gusts", default="none",
                    help="comma list of Dryden presets none, light, moderate; other than none "
-                        "needs --plant 6dof (default: none)")
+                        "needs --plant 6dof or jsbsim (default: none)")
     p.add_argument("--seeds", type=int, default=1,
                    help="gust realisations per gusty case, seeds s0, s0+1, ... from the "
                         "scenario's seed (gusts 'none' is flown once; default: 1)")
@@ -171,9 +171,11 @@ def build_spec(args: argparse.Namespace) -> Any:
         parse_starts,
     )
 
-    from flatmpc.commands import print_warnings
+    from flatmpc.commands import plant_settings, print_warnings
 
     sc = load_scenario(args.scenario, args.profile)
+    if args.aircraft is not None:
+        sc = dataclasses.replace(sc, simulation=plant_settings(sc.simulation, args))
     print_warnings("sweep", sc)
     return SweepSpec(
         scenario=sc,

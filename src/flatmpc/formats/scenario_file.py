@@ -45,7 +45,7 @@ _MISSION_KEYS = {"start", "start_heading", "start_airspeed", "waypoints", "file"
                  "hold_s", "floor_m"}
 _LIMIT_KEYS = {"profile", "airspeed", "bank", "airspeed_rate", "bank_rate", "climb_rate",
                "sink_rate", "vertical_accel"}
-_SIM_KEYS = {"wind", "wind_speed", "wind_from_deg", "plant", "gusts", "seed", "margin_s",
+_SIM_KEYS = {"wind", "wind_speed", "wind_from_deg", "plant", "aircraft", "gusts", "seed", "margin_s",
              "path_start", "path_start_heading", "noise_std", "delay_steps", "nan_rate",
              "outlier_rate"}
 _TOP_KEYS = {"name", "mission", "limits", "controller", "planner", "simulation", "events",

@@ -130,6 +130,10 @@ class PlannerSettings:
             raise ScenarioError(f"planner.detours: expected true or false, got {self.detours!r}")
 
 
+#: The plants a scenario can fly.
+PLANTS = ("3dof", "6dof", "jsbsim")
+
+
 @dataclass(frozen=True)
 class SimulationSettings:
     """Closed-loop simulation settings (the ``[simulation]`` table).
@@ -139,9 +143,13 @@ class SimulationSettings:
     wind : Wind
         Steady wind (TOML: ``wind = [dx, dy]`` or ``wind_speed`` + ``wind_from_deg``).
     plant : str
-        ``"3dof"`` or ``"6dof"``.
+        ``"3dof"``, ``"6dof"`` or ``"jsbsim"`` (a JSBSim aircraft, see ``aircraft``).
+    aircraft : str
+        The JSBSim aircraft of ``plant = "jsbsim"``: one of JSBSim's shipped aircraft
+        (``"c172p"``) or the path of a JSBSim aircraft folder.
     gusts : str
-        Dryden preset ``"none"``, ``"light"`` or ``"moderate"`` (6-DOF plant).
+        Turbulence preset ``"none"``, ``"light"`` or ``"moderate"`` (the 6-DOF plant's
+        Dryden gusts, or JSBSim's MIL-F-8785C turbulence).
     seed : int
         Seed of every random generator of the run.
     margin_s : float
@@ -161,6 +169,7 @@ class SimulationSettings:
 
     wind: Wind = Wind()
     plant: str = "3dof"
+    aircraft: str = "c172p"
     gusts: str = "none"
     seed: int = 0
     margin_s: float = 120.0
@@ -180,8 +189,12 @@ class SimulationSettings:
         integer("simulation.delay_steps", self.delay_steps, lo=0)
         number("simulation.nan_rate", self.nan_rate, lo=0.0, hi=1.0)
         number("simulation.outlier_rate", self.outlier_rate, lo=0.0, hi=1.0)
-        if self.plant not in ("3dof", "6dof"):
-            raise ScenarioError(f"simulation.plant: expected '3dof' or '6dof', got {self.plant!r}")
+        if self.plant not in PLANTS:
+            raise ScenarioError(f"simulation.plant: expected one of {', '.join(PLANTS)}, got "
+                                f"{self.plant!r}")
+        if not isinstance(self.aircraft, str) or not self.aircraft.strip():
+            raise ScenarioError(f"simulation.aircraft: expected the name of a JSBSim aircraft or "
+                                f"the path of an aircraft folder, got {self.aircraft!r}")
         if self.gusts not in ("none", "light", "moderate"):
             raise ScenarioError(f"simulation.gusts: expected 'none', 'light' or 'moderate', got {self.gusts!r}")
         integer("simulation.seed", self.seed, lo=0)

@@ -34,10 +34,29 @@ from dataclasses import dataclass, fields
 from typing import Any
 
 from flatmpc.errors import ScenarioError
-from flatmpc.models.fixedwing import AEROSONDE, FixedWingParams, TrimResult, transfer_functions
+from flatmpc.models.fixedwing import (AEROSONDE, FixedWingParams, TransferFunctions, TrimResult,
+                                      transfer_functions)
 from flatmpc.models.fixedwing import trim as _trim_at
 
-__all__ = ["AutopilotDesign", "AutopilotGains", "Autopilot"]
+__all__ = ["AutopilotDesign", "AutopilotGains", "Autopilot", "climb_feedforward"]
+
+
+def climb_feedforward(va_c: float, climb_rate: float) -> tuple[float, float]:
+    """The autopilot's airspeed command and flight-path feed-forward for a climb.
+
+    The planar model's airspeed ``v_a`` is horizontal, so a reference climbing at ``ḣ``
+    asks for the airspeed ``sqrt(v_a² + ḣ²)`` on the flight-path angle
+    ``asin(ḣ / V)`` (clipped to ±30°).
+
+    Returns
+    -------
+    (float, float)
+        Airspeed command [m/s] and flight-path angle [rad] (``(va_c, 0)`` in level flight).
+    """
+    if climb_rate == 0.0:
+        return va_c, 0.0
+    va = math.sqrt(va_c * va_c + climb_rate * climb_rate)
+    return va, math.asin(max(-0.5, min(0.5, climb_rate / va)))
 
 
 @dataclass(frozen=True)
@@ -151,10 +170,32 @@ class AutopilotGains:
         -------
         AutopilotGains
         """
+        t = _trim_at(25.0, params) if trim is None else trim
+        return cls.from_coefficients(transfer_functions(t, params), design,
+                                     params.surface_limit)
+
+    @classmethod
+    def from_coefficients(cls, tf: TransferFunctions, design: AutopilotDesign = AutopilotDesign(),
+                          surface_limit: float = 1.0) -> "AutopilotGains":
+        """Gains by pole placement on the transfer-function coefficients of any airframe.
+
+        Parameters
+        ----------
+        tf : TransferFunctions
+            Coefficients at the operating point (from the 6-DOF model's trim, or from
+            another model's linearisation, e.g. :mod:`flatmpc.sim.jsbsim`).
+        design : AutopilotDesign
+            Loop bandwidths and damping.
+        surface_limit : float
+            Saturation of every surface, in the unit the coefficients use (rad, or a
+            normalised command).
+
+        Returns
+        -------
+        AutopilotGains
+        """
         if not isinstance(design, AutopilotDesign):
             raise ScenarioError(f"design: expected an AutopilotDesign, got {type(design).__name__}")
-        t = _trim_at(25.0, params) if trim is None else trim
-        tf = transfer_functions(t, params)
         d = design
         kp_phi = d.omega_phi**2 / tf.a_phi2
         kd_phi = (2.0 * d.zeta_phi * d.omega_phi - tf.a_phi1) / tf.a_phi2
@@ -162,14 +203,14 @@ class AutopilotGains:
         kd_theta = (2.0 * d.zeta_theta * d.omega_theta - tf.a_theta1) / tf.a_theta3
         k_dc = kp_theta * tf.a_theta3 / (tf.a_theta2 + kp_theta * tf.a_theta3)
         omega_h = d.omega_theta / d.altitude_separation
-        kp_h = 2.0 * d.zeta_h * omega_h / (k_dc * t.airspeed)
-        ki_h = omega_h**2 / (k_dc * t.airspeed)
+        kp_h = 2.0 * d.zeta_h * omega_h / (k_dc * tf.airspeed)
+        ki_h = omega_h**2 / (k_dc * tf.airspeed)
         kp_v = (2.0 * d.zeta_V * d.omega_V - tf.a_V1) / tf.a_V2
         ki_v = d.omega_V**2 / tf.a_V2
         return cls(kp_phi=kp_phi, kd_phi=kd_phi, kp_theta=kp_theta, kd_theta=kd_theta,
                    k_theta_dc=k_dc, kp_h=kp_h, ki_h=ki_h, kp_V=kp_v, ki_V=ki_v,
                    k_r=d.k_r, p_wo=d.p_wo, theta_limit=d.theta_limit,
-                   altitude_zone=d.altitude_zone, surface_limit=params.surface_limit)
+                   altitude_zone=d.altitude_zone, surface_limit=float(surface_limit))
 
 
 class Autopilot:

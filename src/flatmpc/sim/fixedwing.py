@@ -17,7 +17,7 @@ from collections.abc import Hashable
 
 import numpy as np
 
-from flatmpc.sim.autopilot import Autopilot, AutopilotDesign, AutopilotGains
+from flatmpc.sim.autopilot import Autopilot, AutopilotDesign, AutopilotGains, climb_feedforward
 from flatmpc.errors import ScenarioError
 from flatmpc.models.fixedwing import AEROSONDE, FixedWingParams, TrimResult, _core, trim
 from flatmpc.sim.plant import Plant
@@ -219,10 +219,7 @@ class FixedWingPlant(Plant):
         wn, we, wd = self._wind
         h_c = self.altitude_command
         hd_c = self.climb_command
-        gamma_c = 0.0
-        if hd_c != 0.0:
-            va_c = math.sqrt(va_c * va_c + hd_c * hd_c)
-            gamma_c = math.asin(max(-0.5, min(0.5, hd_c / va_c)))
+        va_c, gamma_c = climb_feedforward(va_c, hd_c)
         hh, h6 = 0.5 * h, h / 6.0
         x = self._x
         ug, vg, wg = self._gust

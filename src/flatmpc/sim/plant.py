@@ -17,6 +17,8 @@ identification flight of :func:`flatmpc.control.identify.identify` uses only thi
 * the heading in :meth:`Plant.output` is *unwrapped* (continuous, not wrapped to ±π);
 * :meth:`Plant.command_altitude` receives the vertical reference every step of a 3-D
   mission (the default stores it in ``altitude_ref``);
+* :meth:`Plant.check_reference` may refuse a reference before the flight (default:
+  accept);
 * :meth:`Plant.calm_copy` gives the vehicle in calm air for identification (default: a
   deep copy with :meth:`Plant.set_wind` of no wind; override it where the plant cannot be
   deep-copied or has turbulence of its own), :attr:`Plant.identification_key` lets
@@ -29,6 +31,7 @@ from __future__ import annotations
 import copy
 from abc import ABC, abstractmethod
 from collections.abc import Hashable
+from typing import Any
 
 import numpy as np
 
@@ -95,6 +98,12 @@ class Plant(ABC):
         plant = copy.deepcopy(self)
         plant.set_wind(Wind())
         return plant
+
+    def check_reference(self, trajectory: Any) -> None:
+        """Refuse, before the flight, a reference this vehicle cannot fly (raise a
+        :class:`~flatmpc.errors.ScenarioError` saying why). The default accepts every
+        reference; a model with an envelope of its own (e.g. a JSBSim aircraft's climb)
+        checks it here."""
 
     @property
     def identification_key(self) -> Hashable | None:

@@ -32,7 +32,12 @@ def make_plant(scenario: Scenario) -> Plant:
     wrapped in :class:`~flatmpc.sim.sensors.SensorFaults` when sensor faults are configured."""
     sim, lim = scenario.simulation, scenario.limits
     plant: Plant
-    if sim.plant == "6dof":
+    if sim.plant == "jsbsim":
+        from flatmpc.sim.jsbsim.plant import JSBSimPlant
+
+        plant = JSBSimPlant(sim.aircraft, wind=sim.wind, gusts=sim.gusts, seed=sim.seed,
+                            airspeed=(lim.airspeed_min, lim.airspeed_max), bank=lim.bank)
+    elif sim.plant == "6dof":
         from flatmpc.sim.fixedwing import FixedWingPlant
 
         plant = FixedWingPlant(wind=sim.wind, gusts=sim.gusts, seed=sim.seed,
@@ -174,6 +179,7 @@ def run_case(scenario: Scenario, trajectory: Trajectory, mode: str = "tracking",
         plant = make_plant(scenario)
     else:
         plant = _scenario_conditions(scenario, plant)
+    plant.check_reference(trajectory)
     # identified once, on the plant flown: the controller (and every controller a
     # replanning flight builds) takes the resolved settings
     scenario = identify(scenario, trajectory, plant)
@@ -226,6 +232,9 @@ def run_case(scenario: Scenario, trajectory: Trajectory, mode: str = "tracking",
     res = simulate(trajectory, controller, plant, scenario.controller.Te,
                    margin_s=scenario.simulation.margin_s, start=start, heading=heading,
                    airspeed=airspeed, meta=meta)
+    report = getattr(getattr(plant, "plant", plant), "design_report", None)
+    if report is not None:       # a plant whose autopilot was designed for the flight
+        res.meta["autopilot"] = report.summary()
     if replanning:
         switches = inner.switches
         res.meta["replan"] = {

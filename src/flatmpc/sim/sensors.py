@@ -122,6 +122,9 @@ class SensorFaults(Plant):
     def wind(self) -> Wind | None:   # type: ignore[override]
         return self.plant.wind
 
+    def check_reference(self, trajectory: Any) -> None:
+        self.plant.check_reference(trajectory)
+
     def calm_copy(self) -> Plant:
         """The wrapped vehicle's calm copy, with exact sensors."""
         return self.plant.calm_copy()

@@ -37,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from flatmpc.errors import SweepError
-from flatmpc.settings.scenario import Scenario
+from flatmpc.settings.scenario import PLANTS, Scenario
 from flatmpc.planning.trajectory import Trajectory
 from flatmpc.settings.wind import Wind
 from flatmpc.sweep.grid import GUST_PRESETS
@@ -167,7 +167,8 @@ class SweepSpec:
         Control modes, each a name of :data:`flatmpc.control.modes.MODE_NAMES` (a name not yet
         implemented gives failed rows, not an error).
     plant : str
-        ``"3dof"`` or ``"6dof"``.
+        ``"3dof"``, ``"6dof"`` or ``"jsbsim"`` (the aircraft is the scenario's
+        ``simulation.aircraft``).
     wind_speeds : tuple of float
         Steady wind speeds [m/s], each >= 0 and below the minimum airspeed.
     wind_from_deg : tuple of float
@@ -210,8 +211,8 @@ class SweepSpec:
                 raise SweepError(name, f"expected distinct names from {', '.join(allowed)}, "
                                        f"got {list(v)}")
             object.__setattr__(self, name, v)
-        if self.plant not in ("3dof", "6dof"):
-            raise SweepError("plant", f"expected '3dof' or '6dof', got {self.plant!r}")
+        if self.plant not in PLANTS:
+            raise SweepError("plant", f"expected one of {', '.join(PLANTS)}, got {self.plant!r}")
         vmin = self.scenario.limits.airspeed_min
         ws = tuple(float(v) for v in self.wind_speeds)
         if not ws or any(not math.isfinite(v) or v < 0 for v in ws):
@@ -227,7 +228,7 @@ class SweepSpec:
         object.__setattr__(self, "wind_from_deg", tuple(sorted(set(wd))))
         if self.plant == "3dof" and self.gusts != ("none",):
             raise SweepError("gusts", f"the 3dof plant has no turbulence model: expected only "
-                                      f"'none', or the 6dof plant, got {','.join(self.gusts)}")
+                                      f"'none', or the 6dof or jsbsim plant, got {','.join(self.gusts)}")
         if isinstance(self.seeds, bool) or not isinstance(self.seeds, (int, np.integer)) or self.seeds < 1:
             raise SweepError("seeds", f"expected an integer >= 1, got {self.seeds!r}")
         st = tuple(self.starts)
