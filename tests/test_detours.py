@@ -118,6 +118,19 @@ def test_a_climb_five_times_what_its_leg_allows_plans_with_a_helix():
     assert "helix" in lines[0] and "climb of 300 m" in lines[0]
 
 
+def test_the_same_climb_plans_at_the_default_limits_with_no_useless_detour():
+    # at the chapter's limits the helix's exit needs another cruise speed than the first
+    # attempt's: the last detours get the whole speed search before a refusal; the straight
+    # leg after it gets no turn detour (its Dubins path is the chord)
+    m = Mission(np.array([0.0, 0.0, 100.0]), np.array([[300.0, 0.0, 400.0], [600.0, 0.0, 400.0]]),
+                start_heading=0.0)
+    p, lines = _plan_with_detours(m, Limits())
+    _assert_passes_its_own_waypoints(p, m)
+    assert [d.leg for d in p.detours] == [0] and "helix" in p.detours[0].kind
+    assert len(lines) == 1
+    assert p.report.climb_rate_max_abs <= Limits().climb_rate
+
+
 def test_a_survey_with_lanes_closer_than_a_turn_diameter_plans():
     lanes = [[0.0, 0.0], [300.0, 0.0], [300.0, 30.0], [0.0, 30.0], [0.0, 60.0], [300.0, 60.0],
              [300.0, 90.0], [0.0, 90.0]]

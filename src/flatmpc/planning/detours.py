@@ -231,8 +231,9 @@ def find_detours(points: np.ndarray, heading0: float, limits: Limits,
             need.helix = True
         if need.turn_scale == 0.0 and not need.helix and need.extra_turns == 0:
             continue
-        out.append(_build(i, points, a, b, r_design, need, limits, v_design, float(t_climb[i]),
-                          name_of))
+        d = _build(i, points, a, b, r_design, need, limits, v_design, float(t_climb[i]), name_of)
+        if len(d.points):          # a turn on a leg whose Dubins path is straight adds nothing
+            out.append(d)
     return out
 
 

@@ -604,6 +604,7 @@ def _plan_with_detours(mission: Mission, limits: Limits, settings: PlannerSettin
     forced: dict[int, LegNeeds] = {}
     probe: float | None = None
     rounds = 0
+    searched = False        # the last detours given the whole speed search, not one probe
     while True:
         detours = find_detours(points, heading0, limits, mission.point_name, forced)
         if not detours:
@@ -620,9 +621,15 @@ def _plan_with_detours(mission: Mission, limits: Limits, settings: PlannerSettin
             # search again only once that one verifies)
             p = _plan(trial, limits, settings, start_flags, start_climb, probe)
         except InfeasibleTrajectoryError as e:
+            tried_one = probe is not None
             if math.isfinite(e.cruise_speed):
                 probe = e.cruise_speed
             if rounds == _DETOUR_ROUNDS or not _force_detours(e, src, points, forced):
+                if detours and tried_one and not searched:
+                    # the probe tried one speed only: before refusing, these detours get
+                    # the whole speed search (another speed may meet every limit)
+                    searched, probe = True, None
+                    continue
                 if not detours:
                     raise
                 raise InfeasibleTrajectoryError(
