@@ -65,8 +65,21 @@ def test_design_reads_the_model():
     assert g.kd_phi >= 0.0 and g.kp_h > 0 and g.ki_V > 0
     assert g.k_r > 0                                  # the c172p's rudder yaws left: δr ∝ +r
     text = d.summary()
-    assert "JSBSim trim" in text and "bandwidth" in text
+    assert "JSBSim trim" in text and "bandwidth" in text and "turn check" in text
+    # the design's turn check passed: the altitude loop does not ring in a turn
+    sep, dh, dv = d.turn_check[-1]
+    assert dh <= design_mod.TURN_CHECK_ALTITUDE_M and dv <= design_mod.TURN_CHECK_AIRSPEED_MPS
     assert design_autopilot("c172p", 40.0, 300.0) is d   # cached
+
+
+def test_an_altitude_loop_that_rings_in_a_turn_is_made_slower():
+    # the J3Cub's short-period coefficients overstate its pitch authority: at a separation
+    # of 8 its altitude swings by metres in a turn, and the check slows the loop
+    d = design_autopilot("J3Cub", 26.0, 300.0)
+    first, last = d.turn_check[0], d.turn_check[-1]
+    assert first[0] == 8.0 and first[1] > design_mod.TURN_CHECK_ALTITUDE_M
+    assert last[0] > 8.0 and last[1] <= design_mod.TURN_CHECK_ALTITUDE_M
+    assert d.design.altitude_separation == last[0]
 
 
 def test_settling_replaces_a_failed_trim(monkeypatch):

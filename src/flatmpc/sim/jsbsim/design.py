@@ -17,8 +17,11 @@ altitude loop is ``altitude_separation`` times slower than pitch; the throttle l
 ``omega_V`` (slow by default: a piston engine's propeller lags the throttle by about a
 second, which the first-order airspeed model omits, and a faster loop cycles between idle
 and full throttle); a yaw damper adds ``yaw_damping`` [1/s] to the yaw rate's decay
-(``k_r = yaw_damping / |∂ṙ/∂δr|``). The gains then come from
-:meth:`~flatmpc.sim.autopilot.AutopilotGains.from_coefficients`, the same pole placement
+(``k_r = yaw_damping / |∂ṙ/∂δr|``). The altitude loop is then checked in a turn flown
+on the model (:data:`TURN_CHECK_BANK`, :data:`TURN_CHECK_S`): where the altitude or the
+airspeed still swings more than :data:`TURN_CHECK_ALTITUDE_M` /
+:data:`TURN_CHECK_AIRSPEED_MPS` at its end, the altitude loop is made slower (the next of
+:data:`TURN_CHECK_SEPARATIONS`). The gains come from :meth:`~flatmpc.sim.autopilot.AutopilotGains.from_coefficients`, the same pole placement
 as the built-in 6-DOF plant's, and the control law is
 :class:`~flatmpc.sim.autopilot.Autopilot`'s.
 
@@ -51,6 +54,16 @@ SETTLE_S = 40.0
 
 #: The JSBSim time step of the design's flights [s] (200 Hz).
 DESIGN_DT = 0.005
+
+#: The turn check: bank [rad] and length [s] of the turn flown with the designed gains,
+#: the peak-to-peak altitude [m] and airspeed [m/s] over its last 10 s that pass, and the
+#: altitude-loop separations tried in turn (from the design's ``altitude_separation`` up)
+#: until they do.
+TURN_CHECK_BANK = 0.4
+TURN_CHECK_S = 30.0
+TURN_CHECK_ALTITUDE_M = 1.0
+TURN_CHECK_AIRSPEED_MPS = 0.5
+TURN_CHECK_SEPARATIONS = (8.0, 12.0, 18.0, 27.0)
 
 
 @dataclass(frozen=True)
@@ -128,6 +141,9 @@ class AircraftDesign:
         The loop bandwidths and damping chosen.
     gains : AutopilotGains
         The autopilot's gains.
+    turn_check : tuple of (float, float, float)
+        The turn checks flown: altitude-loop separation, peak-to-peak altitude [m] and
+        airspeed [m/s] over the turn's last 10 s; the last is the design's.
     """
 
     aircraft: Aircraft
@@ -139,6 +155,7 @@ class AircraftDesign:
     coefficients: TransferFunctions
     design: AutopilotDesign
     gains: AutopilotGains
+    turn_check: tuple[tuple[float, float, float], ...] = ()
 
     def summary(self) -> str:
         """What was found, in a few lines (printed by ``flatmpc simulate --plant jsbsim``)."""
@@ -161,6 +178,9 @@ class AircraftDesign:
             f"  airspeed: a_V1 {c.a_V1:.3f} 1/s, a_V2 {c.a_V2:.2f} m/s^2 -> kp {g.kp_V:.3f}, ki "
             f"{g.ki_V:.3f}; bandwidth {d.omega_V:.2f} rad/s",
             f"  yaw damper: k_r {g.k_r:.3f}, washout {g.p_wo:.2f} rad/s",
+            "  turn check at {:.0f} deg of bank: ".format(math.degrees(TURN_CHECK_BANK))
+            + "; ".join(f"separation {sep:g}: altitude {dh:.2f} m, airspeed {dv:.2f} m/s "
+                        f"peak to peak" for sep, dh, dv in self.turn_check),
         ])
 
 
@@ -234,17 +254,28 @@ def _design(ac: Aircraft, airspeed: float, altitude: float,
     coeffs, n_dr = coefficients_from_linearisation(
         list(lin.x_names), list(lin.u_names), np.asarray(lin.system_matrix),
         np.asarray(lin.input_matrix), airspeed)
-    ap_design = _bandwidths(coeffs, n_dr, choice)
-    gains = AutopilotGains.from_coefficients(coeffs, ap_design, surface_limit=1.0)
-    # the damper opposes the yaw rate: δr = k_r r with k_r ∂ṙ/∂δr < 0, whatever the sign
-    # convention of the rudder (AutopilotDesign holds magnitudes only)
-    gains = dataclasses.replace(gains, k_r=-math.copysign(gains.k_r, n_dr)
-                                if abs(n_dr) > 1e-6 else 0.0)
-    if tr is None:
-        tr = _settle(ac, airspeed, altitude, gains)
+    # the altitude loop is checked in a turn flown on the model itself: the short-period
+    # coefficients are approximate, and a loop too close to the pitch loop rings there
+    tried: list[tuple[float, float, float]] = []
+    seps = [choice.altitude_separation] + [v for v in TURN_CHECK_SEPARATIONS
+                                           if v > choice.altitude_separation]
+    for sep in seps:
+        ap_design = _bandwidths(coeffs, n_dr, dataclasses.replace(choice, altitude_separation=sep))
+        gains = AutopilotGains.from_coefficients(coeffs, ap_design, surface_limit=1.0)
+        # the damper opposes the yaw rate: δr = k_r r with k_r ∂ṙ/∂δr < 0, whatever the
+        # sign convention of the rudder (AutopilotDesign holds magnitudes only)
+        gains = dataclasses.replace(gains, k_r=-math.copysign(gains.k_r, n_dr)
+                                    if abs(n_dr) > 1e-6 else 0.0)
+        if tr is None:
+            tr = _settle(ac, airspeed, altitude, gains)
+        dh, dv = _turn_check(ac, airspeed, altitude, tr, trim_controls, gains)
+        tried.append((sep, dh, dv))
+        if dh <= TURN_CHECK_ALTITUDE_M and dv <= TURN_CHECK_AIRSPEED_MPS:
+            break
     return AircraftDesign(aircraft=ac, airspeed=airspeed, altitude=altitude, trim=tr,
                           trimmed=bool(trim_controls), trim_controls=trim_controls,
-                          coefficients=coeffs, design=ap_design, gains=gains)
+                          coefficients=coeffs, design=ap_design, gains=gains,
+                          turn_check=tuple(tried))
 
 
 def _bandwidths(c: TransferFunctions, n_dr: float, d: JSBSimAutopilotDesign) -> AutopilotDesign:
@@ -270,6 +301,51 @@ def _bandwidths(c: TransferFunctions, n_dr: float, d: JSBSimAutopilotDesign) -> 
                            altitude_zone=d.altitude_zone)
 
 
+def _fly(fdm: Any, ap: Autopilot, airspeed: float, altitude: float, bank: float,
+         seconds: float) -> np.ndarray:
+    """Fly ``fdm`` under ``ap`` holding ``airspeed`` and ``altitude``, the bank command
+    ramping to ``bank`` at 0.15 rad/s; rows ``(h, v_a, δe, δa, δr, δt, θ, α)`` per step."""
+    n_eng = engine_count(fdm)
+    throttles = [f"fcs/throttle-cmd-norm[{n}]" for n in range(n_eng)]
+    steps = int(round(seconds / DESIGN_DT))
+    out = np.empty((steps, 8))
+    for k in range(steps):
+        h = fdm["position/h-sl-meters"]
+        x = (0.0, 0.0, -h, 0.0, 0.0, 0.0, fdm["attitude/phi-rad"], fdm["attitude/theta-rad"], 0.0,
+             fdm["velocities/p-rad_sec"], fdm["velocities/q-rad_sec"], fdm["velocities/r-rad_sec"])
+        va = fdm["velocities/vt-fps"] * FT
+        phi_c = math.copysign(min(abs(bank), 0.15 * k * DESIGN_DT), bank)
+        de, da, dr, dt = ap.step(airspeed, phi_c, altitude, x, va)
+        fdm["fcs/elevator-cmd-norm"] = de
+        fdm["fcs/aileron-cmd-norm"] = da
+        fdm["fcs/rudder-cmd-norm"] = dr
+        for name in throttles:
+            fdm[name] = dt
+        fdm.run()
+        out[k] = (h, va, de, da, dr, dt, fdm["attitude/theta-rad"], fdm["aero/alpha-rad"])
+    return out
+
+
+def _turn_check(ac: Aircraft, airspeed: float, altitude: float, tr: TrimResult,
+                trim_controls: dict[str, float], gains: AutopilotGains) -> tuple[float, float]:
+    """Fly a turn at :data:`TURN_CHECK_BANK` from the trim for :data:`TURN_CHECK_S`
+    seconds; the peak-to-peak altitude [m] and airspeed [m/s] over its last 10 s."""
+    fdm = ac.new_fdm(DESIGN_DT)
+    set_initial(fdm, airspeed, altitude)
+    start_engines(fdm)
+    if trim_controls:
+        trim(fdm, airspeed, altitude)
+    else:
+        for n in range(engine_count(fdm)):
+            fdm[f"fcs/throttle-cmd-norm[{n}]"] = tr.throttle
+    rows = _fly(fdm, Autopilot(gains, tr, DESIGN_DT), airspeed, altitude, TURN_CHECK_BANK,
+                TURN_CHECK_S)
+    tail = rows[-int(round(10.0 / DESIGN_DT)):]
+    if not np.all(np.isfinite(tail)):
+        return math.inf, math.inf
+    return float(np.ptp(tail[:, 0])), float(np.ptp(tail[:, 1]))
+
+
 def _settle(ac: Aircraft, airspeed: float, altitude: float, gains: AutopilotGains) -> TrimResult:
     """Fly wings level at ``airspeed`` and ``altitude`` for :data:`SETTLE_S` seconds and
     return the controls and attitude at the end as the feed-forward."""
@@ -278,26 +354,10 @@ def _settle(ac: Aircraft, airspeed: float, altitude: float, gains: AutopilotGain
     start_engines(fdm)
     guess = TrimResult(airspeed=airspeed, alpha=0.0, beta=0.0, theta=0.0, elevator=0.0,
                        aileron=0.0, rudder=0.0, throttle=0.6, residual=float("nan"))
-    ap = Autopilot(gains, guess, DESIGN_DT)
-    n_eng = engine_count(fdm)
-    steps = int(round(SETTLE_S / DESIGN_DT))
-    tail = int(round(5.0 / DESIGN_DT))
-    acc = np.zeros(6)
-    for k in range(steps):
-        x = (0.0, 0.0, -fdm["position/h-sl-meters"], 0.0, 0.0, 0.0, fdm["attitude/phi-rad"],
-             fdm["attitude/theta-rad"], 0.0, fdm["velocities/p-rad_sec"],
-             fdm["velocities/q-rad_sec"], fdm["velocities/r-rad_sec"])
-        va = fdm["velocities/vt-fps"] * FT
-        de, da, dr, dt = ap.step(airspeed, 0.0, altitude, x, va)
-        fdm["fcs/elevator-cmd-norm"] = de
-        fdm["fcs/aileron-cmd-norm"] = da
-        fdm["fcs/rudder-cmd-norm"] = dr
-        for n in range(n_eng):
-            fdm[f"fcs/throttle-cmd-norm[{n}]"] = dt
-        fdm.run()
-        if k >= steps - tail:
-            acc += (de, da, dr, dt, fdm["attitude/theta-rad"], fdm["aero/alpha-rad"])
-    acc /= tail
+    for n in range(engine_count(fdm)):
+        fdm[f"fcs/throttle-cmd-norm[{n}]"] = guess.throttle
+    rows = _fly(fdm, Autopilot(gains, guess, DESIGN_DT), airspeed, altitude, 0.0, SETTLE_S)
+    acc = rows[-int(round(5.0 / DESIGN_DT)):].mean(axis=0)
     h_err = fdm["position/h-sl-meters"] - altitude
     v_err = fdm["velocities/vt-fps"] * FT - airspeed
     if not (math.isfinite(h_err) and abs(h_err) < 5.0 and abs(v_err) < 2.0):
@@ -305,6 +365,6 @@ def _settle(ac: Aircraft, airspeed: float, altitude: float, gains: AutopilotGain
                             f"{airspeed:.1f} m/s and {altitude:.0f} m (after {SETTLE_S:.0f} s "
                             f"its altitude is off by {h_err:.1f} m, its airspeed by {v_err:.1f} "
                             f"m/s) {log_tail()}".strip())
-    return TrimResult(airspeed=airspeed, alpha=float(acc[5]), beta=0.0, theta=float(acc[4]),
-                      elevator=float(acc[0]), aileron=float(acc[1]), rudder=float(acc[2]),
-                      throttle=float(acc[3]), residual=float(abs(v_err) + abs(h_err)))
+    return TrimResult(airspeed=airspeed, alpha=float(acc[7]), beta=0.0, theta=float(acc[6]),
+                      elevator=float(acc[2]), aileron=float(acc[3]), rudder=float(acc[4]),
+                      throttle=float(acc[5]), residual=float(abs(v_err) + abs(h_err)))

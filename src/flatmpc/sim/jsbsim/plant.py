@@ -9,8 +9,15 @@ at the steady wind, so that the air data start at the trim. Each control period 
 ``rate_hz · dt`` JSBSim steps, the autopilot (:class:`~flatmpc.sim.autopilot.Autopilot`
 with the designed gains) before each.
 
+The autopilot is designed once per plant, at ``design_airspeed`` and ``design_altitude``
+(:func:`~flatmpc.sim.jsbsim.design.design_autopilot`), so that identification flights and
+the mission fly the same gains.
+
 Frames: x north and y east [m] on the plane tangent at the start (JSBSim's
-``position/from-start-neu-*``), altitude above the terrain at 0 m, heading unwrapped.
+``position/from-start-neu-*``), altitude above the terrain at 0 m. The heading is that of
+the air velocity over the steady wind (unwrapped), the model's Ψ of (8.35): the nose's
+heading differs from it by the sideslip, which a roll's adverse yaw swings the wrong way
+first. The airspeed is JSBSim's true airspeed (gusts included).
 The steady wind is JSBSim's ``atmosphere/wind-north/east-fps``; turbulence is its
 MIL-F-8785C Dryden model (``atmosphere/turb-type`` 3) at :data:`TURBULENCE`'s wind speed
 at 20 ft and probability-of-exceedance index, seeded by ``simulation/randomseed``.
@@ -70,6 +77,12 @@ class JSBSimPlant(Plant):
         JSBSim's rate [Hz]; a control period must hold a whole number of its steps.
     check : bool
         Check the limits against the aircraft before the first flight.
+    design_airspeed : float or None
+        Airspeed [m/s] at which the autopilot is designed (default: the middle of
+        ``airspeed``). The gains are the plant's, whatever its resets: an identification
+        flight and the mission fly the same autopilot.
+    design_altitude : float
+        Altitude [m] of the design (and of the envelope check's trims).
     min_airspeed : float or None
         Envelope: the run stops below this airspeed [m/s] (default 0.7 × the minimum).
     max_bank, max_pitch : float
@@ -89,7 +102,8 @@ class JSBSimPlant(Plant):
                  design: JSBSimAutopilotDesign = JSBSimAutopilotDesign(), rate_hz: float = 200.0,
                  check: bool = True, min_airspeed: float | None = None,
                  max_bank: float = math.radians(80.0),
-                 max_pitch: float = math.radians(60.0)) -> None:
+                 max_pitch: float = math.radians(60.0), design_airspeed: float | None = None,
+                 design_altitude: float = 300.0) -> None:
         self.aircraft = Aircraft.resolve(aircraft)
         if not isinstance(wind, Wind):
             raise ScenarioError(f"wind: expected a Wind, got {type(wind).__name__}")
@@ -126,8 +140,13 @@ class JSBSimPlant(Plant):
                                                                           min_airspeed)
         self.max_bank = number("max_bank", max_bank)
         self.max_pitch = number("max_pitch", max_pitch)
+        self.design_airspeed = 0.5 * (lo + hi) if design_airspeed is None else \
+            number("design_airspeed", design_airspeed)
+        self.design_altitude = number("design_altitude", design_altitude)
+        if self.design_altitude <= 0.0:
+            raise ScenarioError(f"design_altitude: expected a value > 0 m, got {design_altitude}")
         self.design_report: AircraftDesign | None = None
-        self._checked: set[float] = set()
+        self._checked = False
         self._fdm: Any = None
         self.u = np.zeros(2)
         self.altitude_command = 0.0
@@ -155,11 +174,11 @@ class JSBSimPlant(Plant):
         heading = number("heading", heading)
         airspeed = number("airspeed", airspeed)
         altitude = float(pos[2])
-        band = round(altitude, -1)
-        if self.check and band not in self._checked:
-            check_envelope(self.aircraft, self.va_lim, self.bank_lim, altitude)
-            self._checked.add(band)
-        report = design_autopilot(self.aircraft, round(airspeed), band, self.design)
+        if self.check and not self._checked:
+            check_envelope(self.aircraft, self.va_lim, self.bank_lim, self.design_altitude)
+            self._checked = True
+        report = design_autopilot(self.aircraft, self.design_airspeed, self.design_altitude,
+                                  self.design)
         self.design_report = report
         fdm = self.aircraft.new_fdm(1.0 / self.rate_hz)
         fdm["simulation/randomseed"] = self.seed
@@ -274,14 +293,16 @@ class JSBSimPlant(Plant):
         """The same aircraft and autopilot in calm air (no wind, no turbulence)."""
         return JSBSimPlant(self.aircraft, Wind(), "none", self.seed, self.va_lim, self.bank_lim,
                            self.design, self.rate_hz, self.check, self.min_airspeed,
-                           self.max_bank, self.max_pitch)
+                           self.max_bank, self.max_pitch, self.design_airspeed,
+                           self.design_altitude)
 
     @property
     def identification_key(self) -> Hashable | None:
         if type(self) is not JSBSimPlant:
             return None
         return ("jsbsim", self.aircraft, self.va_lim, self.bank_lim, self.design, self.rate_hz,
-                self.min_airspeed, self.max_bank, self.max_pitch)
+                self.min_airspeed, self.max_bank, self.max_pitch, self.design_airspeed,
+                self.design_altitude)
 
     def check_reference(self, trajectory: Any) -> None:
         """Refuse a reference whose steepest climb or sink the aircraft cannot hold
