@@ -3,6 +3,7 @@ loops, JSBSim's atmosphere, the envelope checks, and short missions against L1."
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import json
 import math
@@ -193,3 +194,21 @@ def test_cli_simulate_json_is_clean_and_reports_the_autopilot(tmp_path):
     assert d["plant"] == "jsbsim" and d["aircraft"] == "c172p" and d["completed"]
     assert any("roll:" in line for line in d["autopilot"])
     assert "flatmpc simulate:   roll:" in out.stderr
+
+
+def test_sweep_and_paper_take_the_jsbsim_plant(tmp_path):
+    from flatmpc.cli import main
+
+    # a sweep over two winds on the c172p, both flights completed
+    rc = main(["sweep", str(C172), "--modes", "path", "--plant", "jsbsim", "--wind-speed", "0,6",
+               "--wind-from", "90", "--out", str(tmp_path / "sw")])
+    assert rc == 0
+    rows = (tmp_path / "sw" / "runs.csv").read_text().splitlines()
+    assert len(rows) == 3 and all(",jsbsim," in r for r in rows[1:])
+    # the paper command names the plants it knows
+    from flatmpc.commands import paper
+
+    args = argparse.Namespace(plants="jsb", workers=None, out=str(tmp_path / "p"),
+                              no_literal=True, aircraft="J3Cub")
+    with pytest.raises(ScenarioError, match="3dof, 6dof, jsbsim"):
+        paper.run(args)

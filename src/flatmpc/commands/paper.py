@@ -45,7 +45,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                        description=__doc__.split("\n\n")[1] if __doc__ else None)
     p.add_argument("--out", metavar="DIR", default="results/paper",
                    help="output directory (default results/paper)")
-    p.add_argument("--plants", default="3dof,6dof", help="comma list of plants (default 3dof,6dof)")
+    p.add_argument("--plants", default="3dof,6dof",
+                   help="comma list of plants from 3dof, 6dof, jsbsim (default 3dof,6dof)")
+    p.add_argument("--aircraft", metavar="NAME|DIR", default="J3Cub",
+                   help="the JSBSim aircraft of --plants jsbsim (default J3Cub, which flies the "
+                        "paper's 18-25 m/s; the c172p is refused: too slow for it)")
     p.add_argument("--workers", type=int, default=None,
                    help="parallel processes (default: all cores, at most the number of cases)")
     p.add_argument("--no-literal", action="store_true",
@@ -53,7 +57,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _fly(case: tuple, plant: str, traj_data: dict) -> dict[str, Any]:
+def _fly(case: tuple, plant: str, traj_data: dict, aircraft: str = "J3Cub") -> dict[str, Any]:
     """Worker: fly one case; returns the result as a dict and the metrics."""
     from threadpoolctl import threadpool_limits
 
@@ -65,7 +69,7 @@ def _fly(case: tuple, plant: str, traj_data: dict) -> dict[str, Any]:
     cid, title, scen, mode, wspeed, wfrom, path_start = case
     with threadpool_limits(limits=1, user_api="blas"):
         sc = load_scenario(scen)
-        sim = dataclasses.replace(sc.simulation, plant=plant,
+        sim = dataclasses.replace(sc.simulation, plant=plant, aircraft=aircraft,
                                   wind=Wind.from_meteo(wspeed, math.radians(wfrom)))
         sc = sc.with_(simulation=sim)
         traj = Trajectory.from_dict(traj_data)
@@ -84,10 +88,13 @@ def run(args: argparse.Namespace) -> int:
     from flatmpc.sim.loop import SimResult
     from flatmpc.commands.trajectory import plan_summary
 
+    from flatmpc.settings.scenario import PLANTS
+
     plants = [p.strip() for p in args.plants.split(",") if p.strip()]
     for p in plants:
-        if p not in ("3dof", "6dof"):
-            raise ScenarioError(f"--plants: expected a comma list of 3dof, 6dof; got {args.plants!r}")
+        if p not in PLANTS:
+            raise ScenarioError(f"--plants: expected a comma list of {', '.join(PLANTS)}; got "
+                                f"{args.plants!r}")
     if args.workers is not None and args.workers < 1:
         raise ScenarioError(f"--workers: expected an integer >= 1, got {args.workers}")
     t_start = time.perf_counter()
@@ -110,7 +117,7 @@ def run(args: argparse.Namespace) -> int:
     td = traj.to_dict()
     results: dict[str, dict[str, Any]] = {}
     with ProcessPoolExecutor(max_workers=workers) as ex:
-        futs = {(c[0], plant): ex.submit(_fly, c, plant, td) for c, plant in jobs}
+        futs = {(c[0], plant): ex.submit(_fly, c, plant, td, args.aircraft) for c, plant in jobs}
         for (cid, plant), fut in futs.items():
             results[f"{cid}__{plant}"] = fut.result()
             m = results[f"{cid}__{plant}"]["metrics"]
