@@ -201,7 +201,8 @@ def test_sweep_and_paper_take_the_jsbsim_plant(tmp_path):
 
     # a sweep over two winds on the c172p, both flights completed
     rc = main(["sweep", str(C172), "--modes", "path", "--plant", "jsbsim", "--wind-speed", "0,6",
-               "--wind-from", "90", "--out", str(tmp_path / "sw")])
+               "--wind-from", "90", "--duration", "60", "--workers", "0", "--no-report",
+               "--out", str(tmp_path / "sw")])
     assert rc == 0
     rows = (tmp_path / "sw" / "runs.csv").read_text().splitlines()
     assert len(rows) == 3 and all(",jsbsim," in r for r in rows[1:])
