@@ -156,6 +156,19 @@ def test_envelope_refuses_what_the_aircraft_cannot_fly():
     check_envelope("c172p", (32.0, 48.0), math.radians(30.0), 300.0)
 
 
+def test_a_climb_the_aircraft_cannot_hold_is_refused():
+    from flatmpc.sim.jsbsim.envelope import check_vertical
+
+    # at 25 m/s the J3Cub trims in a 2 m/s climb, not in a 4 m/s one; in a 1 m/s descent,
+    # not in a 2 m/s one
+    check_vertical("J3Cub", 25.0, 300.0, climb=1.5, sink=1.0)
+    with pytest.raises(ScenarioError, match=r"limits.sink_rate: .* sink of 2.0 m/s"):
+        check_vertical("J3Cub", 25.0, 300.0, climb=0.0, sink=2.0)
+    with pytest.raises(ScenarioError, match=r"limits.climb_rate: the reference needs a climb of "
+                                            r"4.0 m/s; J3Cub holds at most [12]\.\d m/s"):
+        check_vertical("J3Cub", 25.0, 300.0, climb=4.0, sink=0.0)
+
+
 def test_a_mission_too_slow_for_the_aircraft_is_refused_before_the_flight():
     sc = load_scenario(C172)
     sc = dataclasses.replace(sc, limits=dataclasses.replace(sc.limits, airspeed_min=18.0,
@@ -163,6 +176,10 @@ def test_a_mission_too_slow_for_the_aircraft_is_refused_before_the_flight():
     traj = fm.plan_scenario(sc)
     with pytest.raises(ScenarioError, match="airspeed_min"):
         fm.run_case(sc, traj, "path")
+
+
+def test_the_plant_is_in_the_top_level_namespace():
+    assert fm.JSBSimPlant is JSBSimPlant
 
 
 def test_settings_know_the_jsbsim_plant():

@@ -62,6 +62,7 @@ __version__ = "0.1.0"
 #: Public names imported on first use: name → module.
 _LAZY = {
     "FixedWingPlant": "flatmpc.sim.fixedwing",
+    "JSBSimPlant": "flatmpc.sim.jsbsim.plant",
     "plot_altitude": "flatmpc.plots.flight",
     "plot_errors_inputs": "flatmpc.plots.flight",
     "plot_flight_3d": "flatmpc.plots.flight",
@@ -92,7 +93,7 @@ __all__ = [
     "LinearizationTable", "LinearMPC", "TrackingMPC", "PathMPC", "SpeedMPC", "SpeedLinearMPC",
     "ClosestPoint", "L1Guidance", "MeasurementGuard", "ReplanningController",
     # simulation
-    "Plant", "UAV3DOFPlant", "FixedWingPlant", "SensorFaults", "make_plant", "SimResult",
+    "Plant", "UAV3DOFPlant", "FixedWingPlant", "JSBSimPlant", "SensorFaults", "make_plant", "SimResult",
     "simulate", "Metrics", "compute_metrics", "run_case",
     # files
     "save_trajectory", "load_trajectory", "save_result", "load_result",
