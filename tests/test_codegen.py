@@ -278,3 +278,13 @@ def test_manifest_mismatches_name_what_differs_from_the_flight(case):
                      "(generate it for the 3dof plant and these sensors)",
                      "P was generated with the gust lag 0.3; for this flight's plant it is 0 "
                      "(generate it for the 3dof plant and these sensors)"]
+
+
+def test_the_codegen_command_writes_a_project_identified_on_the_plant_asked(tmp_path, capsys):
+    # the command shares simulate's options (--plant, --aircraft, --wind): a default run
+    # and one identified on the 6-DOF plant both write their project and manifest
+    for extra, name in (([], "p3"), (["--plant", "6dof"], "p6")):
+        assert main(["codegen", "--mode", "tracking", "--out", str(tmp_path / name), "--json",
+                     *extra]) == 0
+        m = json.loads(capsys.readouterr().out)
+        assert m["mode"] == "tracking" and Path(m["path"]).is_dir()

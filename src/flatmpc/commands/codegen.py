@@ -10,7 +10,7 @@ from pathlib import Path
 
 
 def add_parser(sub: argparse._SubParsersAction) -> None:
-    from flatmpc.commands import add_profile_argument
+    from flatmpc.commands import add_plant_arguments, add_profile_argument
 
     from flatmpc.codegen import EXPORTABLE_MODES
 
@@ -29,8 +29,8 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--wind", metavar="DX,DY|SPEED@FROM_DEG", default=None,
                    help="steady wind of the benchmark's flight (the controller estimates the "
                         "wind itself; default: the scenario's)")
-    p.add_argument("--plant", choices=("3dof", "6dof"), default=None,
-                   help="plant whose turn-rate gain the controller uses (default: the scenario's)")
+    add_plant_arguments(p, "plant the controller is identified on (turn gain, response delay, "
+                           "gust lag; default: the scenario's)")
     p.add_argument("--check-termination", type=int, default=None, metavar="N",
                    help="OSQP's termination test every N iterations (default: the scenario's "
                         "controller.osqp_check_termination, 10; 1 is faster in calm air, "
