@@ -230,3 +230,14 @@ def test_sweep_and_paper_take_the_jsbsim_plant(tmp_path):
                               no_literal=True, aircraft="J3Cub")
     with pytest.raises(ScenarioError, match="3dof, 6dof, jsbsim"):
         paper.run(args)
+
+
+def test_the_trim_command_prints_a_jsbsim_aircraft_design(capsys):
+    from flatmpc.cli import main
+
+    assert main(["trim", "--aircraft", "c172p", "--airspeed", "40", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["aircraft"] == "c172p" and d["trimmed"] and 0.3 < d["trim"]["throttle"] < 1.0
+    assert d["gains"]["kp_phi"] > 0 and d["turn_check"]
+    assert main(["trim", "--aircraft", "c172p", "--airspeed", "40"]) == 0
+    assert "roll:" in capsys.readouterr().out

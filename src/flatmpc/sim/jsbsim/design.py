@@ -178,9 +178,9 @@ class AircraftDesign:
             f"  airspeed: a_V1 {c.a_V1:.3f} 1/s, a_V2 {c.a_V2:.2f} m/s^2 -> kp {g.kp_V:.3f}, ki "
             f"{g.ki_V:.3f}; bandwidth {d.omega_V:.2f} rad/s",
             f"  yaw damper: k_r {g.k_r:.3f}, washout {g.p_wo:.2f} rad/s",
-            "  turn check at {:.0f} deg of bank: ".format(math.degrees(TURN_CHECK_BANK))
-            + "; ".join(f"separation {sep:g}: altitude {dh:.2f} m, airspeed {dv:.2f} m/s "
-                        f"peak to peak" for sep, dh, dv in self.turn_check),
+            *(f"  turn check at {math.degrees(TURN_CHECK_BANK):.0f} deg of bank, altitude loop "
+              f"{sep:g}x slower than pitch: altitude {dh:.2f} m, airspeed {dv:.2f} m/s peak "
+              f"to peak" for sep, dh, dv in self.turn_check),
         ])
 
 
