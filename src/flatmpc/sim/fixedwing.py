@@ -20,7 +20,7 @@ import numpy as np
 from flatmpc.sim.autopilot import Autopilot, AutopilotDesign, AutopilotGains, climb_feedforward
 from flatmpc.errors import ScenarioError
 from flatmpc.models.fixedwing import AEROSONDE, FixedWingParams, TrimResult, _core, trim
-from flatmpc.sim.plant import Plant
+from flatmpc.sim.plant import Plant, command_limits
 from flatmpc.sim.turbulence import PRESETS, DrydenTurbulence, altitude_band_for
 from flatmpc.settings.wind import Wind
 from flatmpc.validate import number
@@ -90,17 +90,7 @@ class FixedWingPlant(Plant):
         inner_dt = number("inner_dt", inner_dt)
         if not 0.0 < inner_dt <= 0.02:
             raise ScenarioError(f"inner_dt: expected a value in (0, 0.02] s, got {inner_dt}")
-        try:
-            lo, hi = (number(f"airspeed[{i}]", v) for i, v in enumerate(airspeed))
-        except (TypeError, ValueError) as exc:
-            if isinstance(exc, ScenarioError):
-                raise
-            raise ScenarioError(f"airspeed: expected (min, max) in m/s, got {airspeed!r}") from None
-        if not 0.0 < lo < hi:
-            raise ScenarioError(f"airspeed: expected 0 < min < max m/s, got {airspeed!r}")
-        bank = number("bank", bank)
-        if not 0.0 < bank < 0.5 * math.pi:
-            raise ScenarioError(f"bank: expected a value in (0, pi/2) rad, got {bank}")
+        lo, hi, bank = command_limits(airspeed, bank)
         self.wind = wind
         self.gusts = gusts
         self.seed = int(seed)

@@ -29,6 +29,7 @@ identification flight of :func:`flatmpc.control.identify.identify` uses only thi
 from __future__ import annotations
 
 import copy
+import math
 from abc import ABC, abstractmethod
 from collections.abc import Hashable
 from typing import Any
@@ -39,13 +40,38 @@ from flatmpc.errors import ScenarioError
 from flatmpc.models.uav3dof import UAV3DOF
 from flatmpc.settings.wind import Wind
 
-__all__ = ["Plant", "UAV3DOFPlant", "OUTPUT_NAMES", "ALTITUDE_TIME_CONSTANT"]
+__all__ = ["Plant", "UAV3DOFPlant", "OUTPUT_NAMES", "ALTITUDE_TIME_CONSTANT", "command_limits"]
 
 #: Time constant of the 3-DOF plant's altitude following [s].
 ALTITUDE_TIME_CONSTANT = 1.0
 
 #: Names of the entries of :meth:`Plant.output`.
 OUTPUT_NAMES = ("x", "y", "psi", "h", "v_a", "phi")
+
+
+def command_limits(airspeed: object, bank: object) -> tuple[float, float, float]:
+    """``(min, max, bank)`` of a plant's command saturation, checked: ``0 < min < max``
+    [m/s] and ``0 < bank < π/2`` [rad].
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``airspeed`` or ``bank`` and the value.
+    """
+    from flatmpc.validate import number
+
+    try:
+        lo, hi = (number(f"airspeed[{i}]", v) for i, v in enumerate(airspeed))  # type: ignore[arg-type]
+    except (TypeError, ValueError) as exc:
+        if isinstance(exc, ScenarioError):
+            raise
+        raise ScenarioError(f"airspeed: expected (min, max) in m/s, got {airspeed!r}") from None
+    if not 0.0 < lo < hi:
+        raise ScenarioError(f"airspeed: expected 0 < min < max m/s, got {airspeed!r}")
+    b = number("bank", bank)
+    if not 0.0 < b < 0.5 * math.pi:
+        raise ScenarioError(f"bank: expected a value in (0, pi/2) rad, got {b}")
+    return lo, hi, b
 
 
 class Plant(ABC):

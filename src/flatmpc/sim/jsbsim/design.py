@@ -43,8 +43,9 @@ import numpy as np
 from flatmpc.errors import ScenarioError
 from flatmpc.models.fixedwing import TransferFunctions, TrimResult
 from flatmpc.sim.autopilot import Autopilot, AutopilotDesign, AutopilotGains
-from flatmpc.sim.jsbsim.fdm import (FT, TRIM_CONTROLS, Aircraft, engine_count, import_jsbsim,
-                                    log_tail, set_initial, start_engines, trim)
+from flatmpc.sim.jsbsim.fdm import (FT, TRIM_CONTROLS, Aircraft, apply_controls, engine_count,
+                                    import_jsbsim, log_tail, set_initial, start_engines,
+                                    throttle_names, trim)
 
 __all__ = ["AircraftDesign", "JSBSimAutopilotDesign", "SETTLE_S", "design_autopilot",
            "coefficients_from_linearisation"]
@@ -305,8 +306,7 @@ def _fly(fdm: Any, ap: Autopilot, airspeed: float, altitude: float, bank: float,
          seconds: float) -> np.ndarray:
     """Fly ``fdm`` under ``ap`` holding ``airspeed`` and ``altitude``, the bank command
     ramping to ``bank`` at 0.15 rad/s; rows ``(h, v_a, δe, δa, δr, δt, θ, α)`` per step."""
-    n_eng = engine_count(fdm)
-    throttles = [f"fcs/throttle-cmd-norm[{n}]" for n in range(n_eng)]
+    throttles = throttle_names(fdm)
     steps = int(round(seconds / DESIGN_DT))
     out = np.empty((steps, 8))
     for k in range(steps):
@@ -316,11 +316,7 @@ def _fly(fdm: Any, ap: Autopilot, airspeed: float, altitude: float, bank: float,
         va = fdm["velocities/vt-fps"] * FT
         phi_c = math.copysign(min(abs(bank), 0.15 * k * DESIGN_DT), bank)
         de, da, dr, dt = ap.step(airspeed, phi_c, altitude, x, va)
-        fdm["fcs/elevator-cmd-norm"] = de
-        fdm["fcs/aileron-cmd-norm"] = da
-        fdm["fcs/rudder-cmd-norm"] = dr
-        for name in throttles:
-            fdm[name] = dt
+        apply_controls(fdm, de, da, dr, dt, throttles)
         fdm.run()
         out[k] = (h, va, de, da, dr, dt, fdm["attitude/theta-rad"], fdm["aero/alpha-rad"])
     return out

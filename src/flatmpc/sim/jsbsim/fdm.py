@@ -226,6 +226,22 @@ def read_trim(fdm: Any, airspeed: float, residual: float) -> TrimResult:
                       throttle=float(fdm["fcs/throttle-cmd-norm[0]"]), residual=float(residual))
 
 
+def apply_controls(fdm: Any, elevator: float, aileron: float, rudder: float, throttle: float,
+                   throttles: list[str]) -> None:
+    """Set the surface commands and every engine's throttle (``throttles``: the property
+    names, :func:`throttle_names`)."""
+    fdm["fcs/elevator-cmd-norm"] = elevator
+    fdm["fcs/aileron-cmd-norm"] = aileron
+    fdm["fcs/rudder-cmd-norm"] = rudder
+    for name in throttles:
+        fdm[name] = throttle
+
+
+def throttle_names(fdm: Any) -> list[str]:
+    """The throttle-command property of every engine of the model."""
+    return [f"fcs/throttle-cmd-norm[{i}]" for i in range(engine_count(fdm))]
+
+
 def engine_count(fdm: Any) -> int:
     """Number of engines of the model."""
     return int(fdm.get_propulsion().get_num_engines())

@@ -35,9 +35,9 @@ from flatmpc.errors import ScenarioError
 from flatmpc.sim.autopilot import Autopilot, climb_feedforward
 from flatmpc.sim.jsbsim.design import AircraftDesign, JSBSimAutopilotDesign, design_autopilot
 from flatmpc.sim.jsbsim.envelope import check_envelope, check_vertical
-from flatmpc.sim.jsbsim.fdm import (FT, KT, Aircraft, engine_count, set_initial, start_engines,
-                                    trim)
-from flatmpc.sim.plant import Plant
+from flatmpc.sim.jsbsim.fdm import (FT, KT, Aircraft, apply_controls, engine_count, set_initial,
+                                    start_engines, throttle_names, trim)
+from flatmpc.sim.plant import Plant, command_limits
 from flatmpc.settings.wind import Wind
 from flatmpc.validate import number
 
@@ -114,17 +114,7 @@ class JSBSimPlant(Plant):
         if not isinstance(design, JSBSimAutopilotDesign):
             raise ScenarioError(f"design: expected a JSBSimAutopilotDesign, got "
                                 f"{type(design).__name__}")
-        try:
-            lo, hi = (number(f"airspeed[{i}]", v) for i, v in enumerate(airspeed))
-        except (TypeError, ValueError) as exc:
-            if isinstance(exc, ScenarioError):
-                raise
-            raise ScenarioError(f"airspeed: expected (min, max) in m/s, got {airspeed!r}") from None
-        if not 0.0 < lo < hi:
-            raise ScenarioError(f"airspeed: expected 0 < min < max m/s, got {airspeed!r}")
-        bank = number("bank", bank)
-        if not 0.0 < bank < 0.5 * math.pi:
-            raise ScenarioError(f"bank: expected a value in (0, pi/2) rad, got {bank}")
+        lo, hi, bank = command_limits(airspeed, bank)
         rate_hz = number("rate_hz", rate_hz)
         if not 50.0 <= rate_hz <= 2000.0:
             raise ScenarioError(f"rate_hz: expected a rate in [50, 2000] Hz, got {rate_hz}")
@@ -207,7 +197,7 @@ class JSBSimPlant(Plant):
         self._fdm = fdm
         self._apply_atmosphere()
         self._nodes = [fdm.get_property_manager().get_node(p) for p in _READ]
-        self._n_eng = engine_count(fdm)
+        self._throttles = throttle_names(fdm)
         self.autopilot = Autopilot(report.gains, tr, 1.0 / self.rate_hz)
         self.trim_result = tr
         self._x0 = (float(pos[0]), float(pos[1]))
@@ -259,16 +249,11 @@ class JSBSimPlant(Plant):
         h = 1.0 / self.rate_hz
         fdm = self._fdm
         ap = self.autopilot
-        throttles = [f"fcs/throttle-cmd-norm[{i}]" for i in range(self._n_eng)]
+        throttles = self._throttles
         for _ in range(n):
-            s = self._state
-            de, da, dr, dth = ap.step(va_c, phi_c, h_c, s, self._va, gamma_c)
+            de, da, dr, dth = ap.step(va_c, phi_c, h_c, self._state, self._va, gamma_c)
             h_c += hd_c * h
-            fdm["fcs/elevator-cmd-norm"] = de
-            fdm["fcs/aileron-cmd-norm"] = da
-            fdm["fcs/rudder-cmd-norm"] = dr
-            for name in throttles:
-                fdm[name] = dth
+            apply_controls(fdm, de, da, dr, dth, throttles)
             fdm.run()
             self.t += h
             self._read()
