@@ -88,3 +88,16 @@ def table(where: str, v: Any, allowed: set[str]) -> Mapping[str, Any]:
         if k not in allowed:
             raise ScenarioError(f"[{where}]: unknown key {k!r}; expected one of {sorted(allowed)}")
     return v
+
+
+def positive_fields(obj: Any) -> None:
+    """Every field of the dataclass ``obj`` is a finite number > 0, or a
+    :class:`ScenarioError` names ``<Class>.<field>`` and the value."""
+    import dataclasses
+
+    for f in dataclasses.fields(obj):
+        v = getattr(obj, f.name)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
+                or v <= 0.0:
+            raise ScenarioError(f"{type(obj).__name__}.{f.name}: expected a finite number > 0, "
+                                f"got {v!r}")

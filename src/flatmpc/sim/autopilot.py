@@ -30,10 +30,11 @@ placement of the second-order loops::
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any
 
 from flatmpc.errors import ScenarioError
+from flatmpc.validate import positive_fields
 from flatmpc.models.fixedwing import (AEROSONDE, FixedWingParams, TransferFunctions, TrimResult,
                                       transfer_functions)
 from flatmpc.models.fixedwing import trim as _trim_at
@@ -104,12 +105,7 @@ class AutopilotDesign:
     altitude_zone: float = 10.0
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
-                    or v <= 0.0:
-                raise ScenarioError(f"AutopilotDesign.{f.name}: expected a finite number > 0, "
-                                    f"got {v!r}")
+        positive_fields(self)
         if self.altitude_separation < 5.0:
             raise ScenarioError(f"AutopilotDesign.altitude_separation: expected >= 5 "
                                 f"(loops must be separated), got {self.altitude_separation!r}")

@@ -35,7 +35,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -43,6 +43,7 @@ import numpy as np
 from flatmpc.errors import ScenarioError
 from flatmpc.models.fixedwing import TransferFunctions, TrimResult
 from flatmpc.sim.autopilot import Autopilot, AutopilotDesign, AutopilotGains
+from flatmpc.validate import positive_fields
 from flatmpc.sim.jsbsim.fdm import (FT, TRIM_CONTROLS, Aircraft, apply_controls, engine_count,
                                     import_jsbsim, log_tail, set_initial, start_engines,
                                     throttle_names, trim)
@@ -109,12 +110,7 @@ class JSBSimAutopilotDesign:
     altitude_zone: float = 15.0
 
     def __post_init__(self) -> None:
-        for f in fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) \
-                    or v <= 0.0:
-                raise ScenarioError(f"JSBSimAutopilotDesign.{f.name}: expected a finite number "
-                                    f"> 0, got {v!r}")
+        positive_fields(self)
         if self.altitude_separation < 5.0:
             raise ScenarioError(f"JSBSimAutopilotDesign.altitude_separation: expected >= 5, got "
                                 f"{self.altitude_separation!r}")
