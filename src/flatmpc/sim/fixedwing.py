@@ -20,7 +20,7 @@ import numpy as np
 from flatmpc.sim.autopilot import Autopilot, AutopilotDesign, AutopilotGains, climb_feedforward
 from flatmpc.errors import ScenarioError
 from flatmpc.models.fixedwing import AEROSONDE, FixedWingParams, TrimResult, _core, trim
-from flatmpc.sim.plant import Plant, command_limits
+from flatmpc.sim.plant import Plant, command_limits, saturated_command
 from flatmpc.sim.turbulence import PRESETS, DrydenTurbulence, altitude_band_for
 from flatmpc.settings.wind import Wind
 from flatmpc.validate import number
@@ -189,14 +189,11 @@ class FixedWingPlant(Plant):
             raise ScenarioError(f"dt: expected a value > 0 s, got {dt}")
         if self.status != "ok":
             return
-        va_c, phi_c = float(u_cmd[0]), float(u_cmd[1])
-        if not (math.isfinite(va_c) and math.isfinite(phi_c)):
-            self.status = f"invalid command: u_cmd = ({va_c}, {phi_c})"
+        cmd = saturated_command(u_cmd, self.va_lim, self.bank_lim)
+        if cmd is None:
+            self.status = f"invalid command: u_cmd = ({float(u_cmd[0])}, {float(u_cmd[1])})"
             return
-        lo, hi = self.va_lim
-        va_c = lo if va_c < lo else hi if va_c > hi else va_c
-        bl = self.bank_lim
-        phi_c = -bl if phi_c < -bl else bl if phi_c > bl else phi_c
+        va_c, phi_c = cmd
         self.u = np.array([va_c, phi_c])
         n = max(1, math.ceil(dt / self.inner_dt - 1e-9))
         h = dt / n

@@ -40,7 +40,8 @@ from flatmpc.errors import ScenarioError
 from flatmpc.models.uav3dof import UAV3DOF
 from flatmpc.settings.wind import Wind
 
-__all__ = ["Plant", "UAV3DOFPlant", "OUTPUT_NAMES", "ALTITUDE_TIME_CONSTANT", "command_limits"]
+__all__ = ["Plant", "UAV3DOFPlant", "OUTPUT_NAMES", "ALTITUDE_TIME_CONSTANT", "command_limits",
+           "saturated_command"]
 
 #: Time constant of the 3-DOF plant's altitude following [s].
 ALTITUDE_TIME_CONSTANT = 1.0
@@ -72,6 +73,19 @@ def command_limits(airspeed: object, bank: object) -> tuple[float, float, float]
     if not 0.0 < b < 0.5 * math.pi:
         raise ScenarioError(f"bank: expected a value in (0, pi/2) rad, got {b}")
     return lo, hi, b
+
+
+def saturated_command(u_cmd: np.ndarray, va_lim: tuple[float, float],
+                      bank_lim: float) -> tuple[float, float] | None:
+    """The command ``(v_a, Φ)`` saturated to ``va_lim`` and ``±bank_lim``, or ``None``
+    where it is not finite (the plant then stops with an ``invalid command`` status)."""
+    va_c, phi_c = float(u_cmd[0]), float(u_cmd[1])
+    if not (math.isfinite(va_c) and math.isfinite(phi_c)):
+        return None
+    lo, hi = va_lim
+    va_c = lo if va_c < lo else hi if va_c > hi else va_c
+    phi_c = -bank_lim if phi_c < -bank_lim else bank_lim if phi_c > bank_lim else phi_c
+    return va_c, phi_c
 
 
 class Plant(ABC):

@@ -37,7 +37,7 @@ from flatmpc.sim.jsbsim.design import AircraftDesign, JSBSimAutopilotDesign, des
 from flatmpc.sim.jsbsim.envelope import check_envelope, check_vertical
 from flatmpc.sim.jsbsim.fdm import (FT, KT, Aircraft, apply_controls, engine_count, set_initial,
                                     start_engines, throttle_names, trim)
-from flatmpc.sim.plant import Plant, command_limits
+from flatmpc.sim.plant import Plant, command_limits, saturated_command
 from flatmpc.settings.wind import Wind
 from flatmpc.validate import number
 
@@ -234,14 +234,11 @@ class JSBSimPlant(Plant):
                                 f"{1.0 / self.rate_hz:g} s, got {dt!r}")
         if self.status != "ok":
             return
-        va_c, phi_c = float(u_cmd[0]), float(u_cmd[1])
-        if not (math.isfinite(va_c) and math.isfinite(phi_c)):
-            self.status = f"invalid command: u_cmd = ({va_c}, {phi_c})"
+        cmd = saturated_command(u_cmd, self.va_lim, self.bank_lim)
+        if cmd is None:
+            self.status = f"invalid command: u_cmd = ({float(u_cmd[0])}, {float(u_cmd[1])})"
             return
-        lo, hi = self.va_lim
-        va_c = lo if va_c < lo else hi if va_c > hi else va_c
-        bl = self.bank_lim
-        phi_c = -bl if phi_c < -bl else bl if phi_c > bl else phi_c
+        va_c, phi_c = cmd
         self.u = np.array([va_c, phi_c])
         hd_c = self.climb_command
         va_c, gamma_c = climb_feedforward(va_c, hd_c)
