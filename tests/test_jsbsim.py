@@ -169,6 +169,15 @@ def test_a_climb_the_aircraft_cannot_hold_is_refused():
         check_vertical("J3Cub", 25.0, 300.0, climb=4.0, sink=0.0)
 
 
+def test_a_bank_rate_beyond_the_ailerons_is_refused_before_the_flight():
+    # full aileron rolls the c172p at 0.9 rad/s at 40 m/s (a_phi2 / a_phi1 of its model)
+    p = _plant(bank_rate=0.6)
+    p.reset(np.array([0.0, 0.0, 300.0]), 0.0, 40.0)
+    with pytest.raises(ScenarioError, match=r"limits.bank_rate = 1.5 rad/s: c172p rolls at most "
+                                            r"0.9\d rad/s at full aileron"):
+        _plant(bank_rate=1.5).reset(np.array([0.0, 0.0, 300.0]), 0.0, 40.0)
+
+
 def test_a_mission_too_slow_for_the_aircraft_is_refused_before_the_flight():
     sc = load_scenario(C172)
     sc = dataclasses.replace(sc, limits=dataclasses.replace(sc.limits, airspeed_min=18.0,

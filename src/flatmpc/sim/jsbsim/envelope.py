@@ -8,7 +8,9 @@ Each question is a trim in calm air at the mission's altitude:
 * the fastest: the level trim at ``airspeed_max`` must converge (it fails where the
   throttle would pass 1);
 * a climb or a descent the reference flies: the trim at the mid airspeed on the
-  flight-path angle ``asin(ḣ / v)`` must converge (throttle in [0, 1]).
+  flight-path angle ``asin(ḣ / v)`` must converge (throttle in [0, 1]);
+* the bank rate: the steady roll rate at full aileron, ``a_φ2 / a_φ1`` of the design's
+  linearisation, must reach the ``bank_rate`` limit.
 
 Where one fails, the limit the aircraft does fly is found by a scan in steps of
 :data:`SCAN_STEP` m/s and named in the error.
@@ -22,7 +24,7 @@ from typing import Any
 from flatmpc.errors import ScenarioError
 from flatmpc.sim.jsbsim.fdm import Aircraft, set_initial, start_engines, trim
 
-__all__ = ["check_envelope", "check_vertical", "SCAN_STEP"]
+__all__ = ["check_envelope", "check_roll_rate", "check_vertical", "SCAN_STEP"]
 
 #: Step of the scans that find the limit an aircraft flies [m/s].
 SCAN_STEP = 0.5
@@ -103,3 +105,22 @@ def check_vertical(aircraft: Aircraft | str, airspeed: float, altitude: float,
             f"{field}: the reference needs a {what} of {rate:.1f} m/s; {ac.label} holds at most "
             f"{max(r, 0.0):.1f} m/s at {airspeed:.1f} m/s and {altitude:.0f} m: lower {field} to "
             f"<= {max(r, 0.0):.1f} m/s and plan again")
+
+
+def check_roll_rate(design: Any, bank_rate: float) -> None:
+    """Refuse a bank-rate limit [rad/s] above the aircraft's steady roll rate at full
+    aileron at the design point (``design``: an
+    :class:`~flatmpc.sim.jsbsim.design.AircraftDesign`).
+
+    Raises
+    ------
+    ScenarioError
+        Naming ``limits.bank_rate``, its value and the rate the aircraft rolls at.
+    """
+    c = design.coefficients
+    p_max = abs(c.a_phi2) / c.a_phi1 if c.a_phi1 > 0.0 else math.inf
+    if bank_rate > p_max:
+        raise ScenarioError(
+            f"limits.bank_rate = {bank_rate:g} rad/s: {design.aircraft.label} rolls at most "
+            f"{p_max:.2f} rad/s at full aileron at {design.airspeed:.1f} m/s: lower bank_rate "
+            f"to <= {p_max:.2f} rad/s")

@@ -34,7 +34,7 @@ import numpy as np
 from flatmpc.errors import ScenarioError
 from flatmpc.sim.autopilot import Autopilot, climb_feedforward
 from flatmpc.sim.jsbsim.design import AircraftDesign, JSBSimAutopilotDesign, design_autopilot
-from flatmpc.sim.jsbsim.envelope import check_envelope, check_vertical
+from flatmpc.sim.jsbsim.envelope import check_envelope, check_roll_rate, check_vertical
 from flatmpc.sim.jsbsim.fdm import (FT, KT, Aircraft, apply_controls, engine_count, set_initial,
                                     start_engines, throttle_names, trim)
 from flatmpc.sim.plant import Plant, command_limits, saturated_command
@@ -83,6 +83,10 @@ class JSBSimPlant(Plant):
         flight and the mission fly the same autopilot.
     design_altitude : float
         Altitude [m] of the design (and of the envelope check's trims).
+    bank_rate : float or None
+        The scenario's bank-rate limit [rad/s], checked against the aircraft's roll at
+        full aileron (:func:`~flatmpc.sim.jsbsim.envelope.check_roll_rate`); ``None``: not
+        checked.
     min_airspeed : float or None
         Envelope: the run stops below this airspeed [m/s] (default 0.7 × the minimum).
     max_bank, max_pitch : float
@@ -103,7 +107,7 @@ class JSBSimPlant(Plant):
                  check: bool = True, min_airspeed: float | None = None,
                  max_bank: float = math.radians(80.0),
                  max_pitch: float = math.radians(60.0), design_airspeed: float | None = None,
-                 design_altitude: float = 300.0) -> None:
+                 design_altitude: float = 300.0, bank_rate: float | None = None) -> None:
         self.aircraft = Aircraft.resolve(aircraft)
         if not isinstance(wind, Wind):
             raise ScenarioError(f"wind: expected a Wind, got {type(wind).__name__}")
@@ -135,6 +139,7 @@ class JSBSimPlant(Plant):
         self.design_altitude = number("design_altitude", design_altitude)
         if self.design_altitude <= 0.0:
             raise ScenarioError(f"design_altitude: expected a value > 0 m, got {design_altitude}")
+        self.bank_rate = None if bank_rate is None else number("bank_rate", bank_rate)
         self.design_report: AircraftDesign | None = None
         self._checked = False
         self._fdm: Any = None
@@ -164,11 +169,13 @@ class JSBSimPlant(Plant):
         heading = number("heading", heading)
         airspeed = number("airspeed", airspeed)
         altitude = float(pos[2])
-        if self.check and not self._checked:
-            check_envelope(self.aircraft, self.va_lim, self.bank_lim, self.design_altitude)
-            self._checked = True
         report = design_autopilot(self.aircraft, self.design_airspeed, self.design_altitude,
                                   self.design)
+        if self.check and not self._checked:
+            check_envelope(self.aircraft, self.va_lim, self.bank_lim, self.design_altitude)
+            if self.bank_rate is not None:
+                check_roll_rate(report, self.bank_rate)
+            self._checked = True
         self.design_report = report
         fdm = self.aircraft.new_fdm(1.0 / self.rate_hz)
         fdm["simulation/randomseed"] = self.seed
@@ -276,7 +283,7 @@ class JSBSimPlant(Plant):
         return JSBSimPlant(self.aircraft, Wind(), "none", self.seed, self.va_lim, self.bank_lim,
                            self.design, self.rate_hz, self.check, self.min_airspeed,
                            self.max_bank, self.max_pitch, self.design_airspeed,
-                           self.design_altitude)
+                           self.design_altitude, self.bank_rate)
 
     @property
     def identification_key(self) -> Hashable | None:
