@@ -169,10 +169,11 @@ class JSBSimPlant(Plant):
         heading = number("heading", heading)
         airspeed = number("airspeed", airspeed)
         altitude = float(pos[2])
+        if self.check and not self._checked:   # the speeds first: a design needs them
+            check_envelope(self.aircraft, self.va_lim, self.bank_lim, self.design_altitude)
         report = design_autopilot(self.aircraft, self.design_airspeed, self.design_altitude,
                                   self.design)
         if self.check and not self._checked:
-            check_envelope(self.aircraft, self.va_lim, self.bank_lim, self.design_altitude)
             if self.bank_rate is not None:
                 check_roll_rate(report, self.bank_rate)
             self._checked = True
