@@ -195,6 +195,17 @@ def test_sensor_faults_wrapper():
             SensorFaults(UAV3DOFPlant(), **kw)
 
 
+def test_sensor_faults_pass_the_vertical_reference_to_the_vehicle():
+    # the altitude reference is the vehicle's, not the sensors': a noisy 3-D mission climbs
+    true = UAV3DOFPlant()
+    p = SensorFaults(true, noise_std=[0.05] * 6, delay_steps=2, seed=1)
+    p.reset(np.array([0.0, 0.0, 100.0]), 0.0, 20.0)
+    for k in range(100):
+        p.command_altitude(100.0 + 2.0 * 0.1 * k, 2.0)
+        p.step(np.array([20.0, 0.0]), 0.1)
+    assert true.output()[3] == pytest.approx(120.0, abs=1.0)
+
+
 def test_guard_forwards_only_what_the_inner_has(case):
     sc, traj = case
     g = MeasurementGuard(make_controller("tracking", sc, traj), sc.limits)

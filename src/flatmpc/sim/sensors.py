@@ -125,6 +125,10 @@ class SensorFaults(Plant):
     def check_reference(self, trajectory: Any) -> None:
         self.plant.check_reference(trajectory)
 
+    def command_altitude(self, altitude: float, climb_rate: float = 0.0) -> None:
+        # the vehicle, not the sensors, follows the vertical reference
+        self.plant.command_altitude(altitude, climb_rate)
+
     def calm_copy(self) -> Plant:
         """The wrapped vehicle's calm copy, with exact sensors."""
         return self.plant.calm_copy()
