@@ -191,6 +191,12 @@ def test_the_plant_is_in_the_top_level_namespace():
     assert fm.JSBSimPlant is JSBSimPlant
 
 
+def test_an_aircraft_with_another_plant_is_refused():
+    from flatmpc.cli import main
+
+    assert main(["simulate", "paper", "--aircraft", "J3Cub", "--plant", "6dof"]) == 2
+
+
 def test_settings_know_the_jsbsim_plant():
     assert SimulationSettings(plant="jsbsim", aircraft="J3Cub").aircraft == "J3Cub"
     with pytest.raises(ScenarioError, match="simulation.plant: expected one of 3dof, 6dof, jsbsim"):

@@ -24,6 +24,11 @@ def plant_settings(sim: Any, args: Any) -> Any:
     and aircraft of ``--plant`` / ``--aircraft``; ``--aircraft`` alone implies jsbsim."""
     import dataclasses
 
+    from flatmpc.errors import ScenarioError
+
+    if args.aircraft is not None and args.plant not in (None, "jsbsim"):
+        raise ScenarioError(f"--aircraft: a JSBSim aircraft flies only with --plant jsbsim, got "
+                            f"--plant {args.plant}")
     if args.aircraft is not None:
         sim = dataclasses.replace(sim, aircraft=args.aircraft,
                                   plant=args.plant or "jsbsim")
