@@ -20,7 +20,8 @@ import numpy as np
 from flatmpc.sim.autopilot import Autopilot, AutopilotDesign, AutopilotGains, climb_feedforward
 from flatmpc.errors import ScenarioError
 from flatmpc.models.fixedwing import AEROSONDE, FixedWingParams, TrimResult, _core, trim
-from flatmpc.sim.plant import Plant, command_limits, saturated_command
+from flatmpc.sim.plant import (Plant, attitude_envelope, command_limits, reset_arguments,
+                               saturated_command)
 from flatmpc.sim.turbulence import PRESETS, DrydenTurbulence, altitude_band_for
 from flatmpc.settings.wind import Wind
 from flatmpc.validate import number
@@ -128,15 +129,7 @@ class FixedWingPlant(Plant):
             If the position is not 3 finite numbers with ``h > 0``, the heading is not
             finite, or the airframe has no trim at ``airspeed``.
         """
-        pos = np.asarray(position, dtype=float)
-        if pos.shape != (3,) or not np.all(np.isfinite(pos)):
-            raise ScenarioError(f"position: expected finite (north, east, altitude) in m for "
-                                f"the 6-DOF plant, got {position!r}")
-        if pos[2] <= 0.0:
-            raise ScenarioError(f"position: altitude must be > 0 m for the 6-DOF plant, "
-                                f"got {pos[2]}")
-        heading = number("heading", heading)
-        airspeed = number("airspeed", airspeed)
+        pos, heading, airspeed = reset_arguments(position, heading, airspeed, "the 6-DOF plant")
         key = round(airspeed, 9)
         if key not in self._trims:
             tr = trim(airspeed, self.params)
@@ -288,14 +281,10 @@ class FixedWingPlant(Plant):
     def _envelope(self, x: list[float], va: float) -> str:
         if not math.isfinite(sum(x) + va):
             return "diverged: non-finite state"
-        if va < self.min_airspeed:
-            return f"stall: airspeed {va:.1f} m/s below {self.min_airspeed:.1f} m/s"
-        if abs(x[6]) > self.max_bank:
-            return (f"bank out of envelope: phi {math.degrees(x[6]):.0f} deg beyond "
-                    f"±{math.degrees(self.max_bank):.0f} deg")
-        if abs(x[7]) > self.max_pitch:
-            return (f"pitch out of envelope: theta {math.degrees(x[7]):.0f} deg beyond "
-                    f"±{math.degrees(self.max_pitch):.0f} deg")
+        reason = attitude_envelope(va, x[6], x[7], self.min_airspeed, self.max_bank,
+                                   self.max_pitch)
+        if reason:
+            return reason
         if x[2] > 0.0:
             return f"ground impact: altitude {-x[2]:.1f} m"
         return ""

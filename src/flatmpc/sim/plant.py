@@ -40,8 +40,8 @@ from flatmpc.errors import ScenarioError
 from flatmpc.models.uav3dof import UAV3DOF
 from flatmpc.settings.wind import Wind
 
-__all__ = ["Plant", "UAV3DOFPlant", "OUTPUT_NAMES", "ALTITUDE_TIME_CONSTANT", "command_limits",
-           "saturated_command"]
+__all__ = ["Plant", "UAV3DOFPlant", "OUTPUT_NAMES", "ALTITUDE_TIME_CONSTANT", "attitude_envelope",
+           "command_limits", "reset_arguments", "saturated_command"]
 
 #: Time constant of the 3-DOF plant's altitude following [s].
 ALTITUDE_TIME_CONSTANT = 1.0
@@ -73,6 +73,41 @@ def command_limits(airspeed: object, bank: object) -> tuple[float, float, float]
     if not 0.0 < b < 0.5 * math.pi:
         raise ScenarioError(f"bank: expected a value in (0, pi/2) rad, got {b}")
     return lo, hi, b
+
+
+def reset_arguments(position: object, heading: object, airspeed: object,
+                    plant: str) -> tuple[np.ndarray, float, float]:
+    """The arguments of an airborne plant's :meth:`Plant.reset`, checked: ``position``
+    three finite numbers with an altitude > 0 m, ``heading`` and ``airspeed`` finite.
+
+    Raises
+    ------
+    ScenarioError
+        Naming the argument and the value, and ``plant`` (e.g. "the 6-DOF plant").
+    """
+    from flatmpc.validate import number
+
+    pos = np.asarray(position, dtype=float)
+    if pos.shape != (3,) or not np.all(np.isfinite(pos)):
+        raise ScenarioError(f"position: expected finite (north, east, altitude) in m for "
+                            f"{plant}, got {position!r}")
+    if pos[2] <= 0.0:
+        raise ScenarioError(f"position: altitude must be > 0 m for {plant}, got {pos[2]}")
+    return pos, number("heading", heading), number("airspeed", airspeed)
+
+
+def attitude_envelope(airspeed: float, phi: float, theta: float, min_airspeed: float,
+                      max_bank: float, max_pitch: float) -> str:
+    """Why an airborne vehicle is out of its envelope (stall, bank, pitch), or ``""``."""
+    if airspeed < min_airspeed:
+        return f"stall: airspeed {airspeed:.1f} m/s below {min_airspeed:.1f} m/s"
+    if abs(phi) > max_bank:
+        return (f"bank out of envelope: phi {math.degrees(phi):.0f} deg beyond "
+                f"±{math.degrees(max_bank):.0f} deg")
+    if abs(theta) > max_pitch:
+        return (f"pitch out of envelope: theta {math.degrees(theta):.0f} deg beyond "
+                f"±{math.degrees(max_pitch):.0f} deg")
+    return ""
 
 
 def saturated_command(u_cmd: np.ndarray, va_lim: tuple[float, float],

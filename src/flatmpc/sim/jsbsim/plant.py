@@ -37,7 +37,8 @@ from flatmpc.sim.jsbsim.design import AircraftDesign, JSBSimAutopilotDesign, des
 from flatmpc.sim.jsbsim.envelope import check_envelope, check_roll_rate, check_vertical
 from flatmpc.sim.jsbsim.fdm import (FT, KT, Aircraft, apply_controls, engine_count, set_initial,
                                     start_engines, throttle_names, trim)
-from flatmpc.sim.plant import Plant, command_limits, saturated_command
+from flatmpc.sim.plant import (Plant, attitude_envelope, command_limits, reset_arguments,
+                               saturated_command)
 from flatmpc.settings.wind import Wind
 from flatmpc.validate import number
 
@@ -159,15 +160,7 @@ class JSBSimPlant(Plant):
             If the position is not 3 finite numbers with ``h > 0``, the limits ask the
             aircraft for what it cannot fly, or it neither trims nor settles.
         """
-        pos = np.asarray(position, dtype=float)
-        if pos.shape != (3,) or not np.all(np.isfinite(pos)):
-            raise ScenarioError(f"position: expected finite (north, east, altitude) in m for the "
-                                f"JSBSim plant, got {position!r}")
-        if pos[2] <= 0.0:
-            raise ScenarioError(f"position: altitude must be > 0 m for the JSBSim plant, got "
-                                f"{pos[2]}")
-        heading = number("heading", heading)
-        airspeed = number("airspeed", airspeed)
+        pos, heading, airspeed = reset_arguments(position, heading, airspeed, "the JSBSim plant")
         altitude = float(pos[2])
         if self.check and not self._checked:   # the speeds first: a design needs them
             check_envelope(self.aircraft, self.va_lim, self.bank_lim, self.design_altitude)
@@ -349,14 +342,10 @@ class JSBSimPlant(Plant):
         s = self._state
         if not all(math.isfinite(v) for v in s) or not math.isfinite(self._va):
             return "diverged: non-finite state"
-        if self._va < self.min_airspeed:
-            return f"stall: airspeed {self._va:.1f} m/s below {self.min_airspeed:.1f} m/s"
-        if abs(s[6]) > self.max_bank:
-            return (f"bank out of envelope: phi {math.degrees(s[6]):.0f} deg beyond "
-                    f"±{math.degrees(self.max_bank):.0f} deg")
-        if abs(s[7]) > self.max_pitch:
-            return (f"pitch out of envelope: theta {math.degrees(s[7]):.0f} deg beyond "
-                    f"±{math.degrees(self.max_pitch):.0f} deg")
+        reason = attitude_envelope(self._va, s[6], s[7], self.min_airspeed, self.max_bank,
+                                   self.max_pitch)
+        if reason:
+            return reason
         if self._agl <= 0.0:
             return f"ground impact: altitude {-s[2]:.1f} m"
         return ""
