@@ -44,7 +44,7 @@ from flatmpc.errors import ScenarioError
 from flatmpc.models.fixedwing import TransferFunctions, TrimResult
 from flatmpc.sim.autopilot import Autopilot, AutopilotDesign, AutopilotGains
 from flatmpc.validate import positive_fields
-from flatmpc.sim.jsbsim.fdm import (FT, TRIM_CONTROLS, Aircraft, apply_controls, engine_count,
+from flatmpc.sim.jsbsim.fdm import (FT, TRIM_CONTROLS, Aircraft, apply_controls, set_throttle,
                                     import_jsbsim, log_tail, set_initial, start_engines,
                                     throttle_names, trim)
 
@@ -244,8 +244,7 @@ def _design(ac: Aircraft, airspeed: float, altitude: float,
     tr = trim(fdm, airspeed, altitude)
     if tr is None:
         set_initial(fdm, airspeed, altitude)
-        for n in range(engine_count(fdm)):
-            fdm[f"fcs/throttle-cmd-norm[{n}]"] = 0.6
+        set_throttle(fdm, 0.6)
     trim_controls = {k: float(fdm[k]) for k in TRIM_CONTROLS} if tr is not None else {}
     lin = jsbsim.FGLinearization(fdm)
     coeffs, n_dr = coefficients_from_linearisation(
@@ -328,8 +327,7 @@ def _turn_check(ac: Aircraft, airspeed: float, altitude: float, tr: TrimResult,
     if trim_controls:
         trim(fdm, airspeed, altitude)
     else:
-        for n in range(engine_count(fdm)):
-            fdm[f"fcs/throttle-cmd-norm[{n}]"] = tr.throttle
+        set_throttle(fdm, tr.throttle)
     rows = _fly(fdm, Autopilot(gains, tr, DESIGN_DT), airspeed, altitude, TURN_CHECK_BANK,
                 TURN_CHECK_S)
     tail = rows[-int(round(10.0 / DESIGN_DT)):]
@@ -346,8 +344,7 @@ def _settle(ac: Aircraft, airspeed: float, altitude: float, gains: AutopilotGain
     start_engines(fdm)
     guess = TrimResult(airspeed=airspeed, alpha=0.0, beta=0.0, theta=0.0, elevator=0.0,
                        aileron=0.0, rudder=0.0, throttle=0.6, residual=float("nan"))
-    for n in range(engine_count(fdm)):
-        fdm[f"fcs/throttle-cmd-norm[{n}]"] = guess.throttle
+    set_throttle(fdm, guess.throttle)
     rows = _fly(fdm, Autopilot(gains, guess, DESIGN_DT), airspeed, altitude, 0.0, SETTLE_S)
     acc = rows[-int(round(5.0 / DESIGN_DT)):].mean(axis=0)
     h_err = fdm["position/h-sl-meters"] - altitude

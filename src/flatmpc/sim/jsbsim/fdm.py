@@ -237,6 +237,12 @@ def apply_controls(fdm: Any, elevator: float, aileron: float, rudder: float, thr
         fdm[name] = throttle
 
 
+def set_throttle(fdm: Any, throttle: float) -> None:
+    """Set every engine's throttle command (outside the hot path: it lists the engines)."""
+    for name in throttle_names(fdm):
+        fdm[name] = throttle
+
+
 def throttle_names(fdm: Any) -> list[str]:
     """The throttle-command property of every engine of the model."""
     return [f"fcs/throttle-cmd-norm[{i}]" for i in range(engine_count(fdm))]

@@ -35,7 +35,7 @@ from flatmpc.errors import ScenarioError
 from flatmpc.sim.autopilot import Autopilot, climb_feedforward
 from flatmpc.sim.jsbsim.design import AircraftDesign, JSBSimAutopilotDesign, design_autopilot
 from flatmpc.sim.jsbsim.envelope import check_envelope, check_roll_rate, check_vertical
-from flatmpc.sim.jsbsim.fdm import (FT, KT, Aircraft, apply_controls, engine_count, set_initial,
+from flatmpc.sim.jsbsim.fdm import (FT, KT, Aircraft, apply_controls, set_initial, set_throttle,
                                     start_engines, throttle_names, trim)
 from flatmpc.sim.plant import (Plant, attitude_envelope, command_limits, reset_arguments,
                                saturated_command)
@@ -180,8 +180,7 @@ class JSBSimPlant(Plant):
             tr = report.trim
             for k, v in report.trim_controls.items():
                 fdm[k] = v
-            for n in range(engine_count(fdm)):
-                fdm[f"fcs/throttle-cmd-norm[{n}]"] = tr.throttle
+            set_throttle(fdm, tr.throttle)
         theta = tr.theta
         # the same attitude, the air moving at the trim airspeed relative to the wind
         wn, we = float(self.wind.dx), float(self.wind.dy)
