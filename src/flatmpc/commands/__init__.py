@@ -30,10 +30,9 @@ def plant_settings(sim: Any, args: Any) -> Any:
         raise ScenarioError(f"--aircraft: a JSBSim aircraft flies only with --plant jsbsim, got "
                             f"--plant {args.plant}")
     if args.aircraft is not None:
-        sim = dataclasses.replace(sim, aircraft=args.aircraft,
-                                  plant=args.plant or "jsbsim")
+        return dataclasses.replace(sim, aircraft=args.aircraft, plant="jsbsim")
     if args.plant is not None:
-        sim = dataclasses.replace(sim, plant=args.plant)
+        return dataclasses.replace(sim, plant=args.plant)
     return sim
 
 

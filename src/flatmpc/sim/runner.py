@@ -37,8 +37,7 @@ def make_plant(scenario: Scenario) -> Plant:
 
         plant = JSBSimPlant(sim.aircraft, wind=sim.wind, gusts=sim.gusts, seed=sim.seed,
                             airspeed=(lim.airspeed_min, lim.airspeed_max), bank=lim.bank,
-                            design_altitude=max(float(scenario.mission.start[2]), 50.0)
-                            if len(scenario.mission.start) > 2 else 300.0,
+                            design_altitude=max(float(scenario.mission.start[2]), 50.0),
                             bank_rate=lim.bank_rate)
     elif sim.plant == "6dof":
         from flatmpc.sim.fixedwing import FixedWingPlant
