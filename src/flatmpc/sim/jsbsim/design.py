@@ -44,9 +44,9 @@ from flatmpc.errors import ScenarioError
 from flatmpc.models.fixedwing import TransferFunctions, TrimResult
 from flatmpc.sim.autopilot import Autopilot, AutopilotDesign, AutopilotGains
 from flatmpc.validate import positive_fields
-from flatmpc.sim.jsbsim.fdm import (FT, TRIM_CONTROLS, Aircraft, apply_controls, set_throttle,
-                                    import_jsbsim, log_tail, set_initial, start_engines,
-                                    throttle_names, trim)
+from flatmpc.sim.jsbsim.fdm import (FT, TRIM_CONTROLS, Aircraft, apply_controls, import_jsbsim,
+                                    log_tail, set_initial, set_throttle, started, throttle_names,
+                                    trim)
 
 __all__ = ["AircraftDesign", "JSBSimAutopilotDesign", "SETTLE_S", "design_autopilot",
            "coefficients_from_linearisation"]
@@ -236,11 +236,7 @@ def design_autopilot(aircraft: Aircraft | str, airspeed: float, altitude: float,
 def _design(ac: Aircraft, airspeed: float, altitude: float,
             choice: JSBSimAutopilotDesign) -> AircraftDesign:
     jsbsim = import_jsbsim()
-    fdm = ac.new_fdm(DESIGN_DT)
-    set_initial(fdm, airspeed, altitude)
-    start_engines(fdm)
-    for _ in range(5):          # let the engines spin up before the trim
-        fdm.run()
+    fdm = started(ac, DESIGN_DT, airspeed, altitude, spin_up=5)   # spun up for the trim
     tr = trim(fdm, airspeed, altitude)
     if tr is None:
         set_initial(fdm, airspeed, altitude)
@@ -321,9 +317,7 @@ def _turn_check(ac: Aircraft, airspeed: float, altitude: float, tr: TrimResult,
                 trim_controls: dict[str, float], gains: AutopilotGains) -> tuple[float, float]:
     """Fly a turn at :data:`TURN_CHECK_BANK` from the trim for :data:`TURN_CHECK_S`
     seconds; the peak-to-peak altitude [m] and airspeed [m/s] over its last 10 s."""
-    fdm = ac.new_fdm(DESIGN_DT)
-    set_initial(fdm, airspeed, altitude)
-    start_engines(fdm)
+    fdm = started(ac, DESIGN_DT, airspeed, altitude)
     if trim_controls:
         trim(fdm, airspeed, altitude)
     else:
@@ -339,9 +333,7 @@ def _turn_check(ac: Aircraft, airspeed: float, altitude: float, tr: TrimResult,
 def _settle(ac: Aircraft, airspeed: float, altitude: float, gains: AutopilotGains) -> TrimResult:
     """Fly wings level at ``airspeed`` and ``altitude`` for :data:`SETTLE_S` seconds and
     return the controls and attitude at the end as the feed-forward."""
-    fdm = ac.new_fdm(DESIGN_DT)
-    set_initial(fdm, airspeed, altitude)
-    start_engines(fdm)
+    fdm = started(ac, DESIGN_DT, airspeed, altitude)
     guess = TrimResult(airspeed=airspeed, alpha=0.0, beta=0.0, theta=0.0, elevator=0.0,
                        aileron=0.0, rudder=0.0, throttle=0.6, residual=float("nan"))
     set_throttle(fdm, guess.throttle)

@@ -22,7 +22,7 @@ import math
 from typing import Any
 
 from flatmpc.errors import ScenarioError
-from flatmpc.sim.jsbsim.fdm import Aircraft, set_initial, start_engines, trim
+from flatmpc.sim.jsbsim.fdm import Aircraft, started, trim
 
 __all__ = ["check_envelope", "check_roll_rate", "check_vertical", "SCAN_STEP"]
 
@@ -30,15 +30,6 @@ __all__ = ["check_envelope", "check_roll_rate", "check_vertical", "SCAN_STEP"]
 SCAN_STEP = 0.5
 
 _DT = 0.005
-
-
-def _fdm(ac: Aircraft, airspeed: float, altitude: float) -> Any:
-    fdm = ac.new_fdm(_DT)
-    set_initial(fdm, airspeed, altitude)
-    start_engines(fdm)
-    for _ in range(5):
-        fdm.run()
-    return fdm
 
 
 def check_envelope(aircraft: Aircraft | str, airspeed: tuple[float, float], bank: float,
@@ -52,7 +43,7 @@ def check_envelope(aircraft: Aircraft | str, airspeed: tuple[float, float], bank
     """
     ac = Aircraft.resolve(aircraft)
     lo, hi = float(airspeed[0]), float(airspeed[1])
-    fdm = _fdm(ac, 0.5 * (lo + hi), altitude)
+    fdm = started(ac, _DT, 0.5 * (lo + hi), altitude, spin_up=5)
     n = 1.0 / math.cos(bank)
     v_turn = lo * math.sqrt(n)
     if trim(fdm, v_turn, altitude) is None:
@@ -89,7 +80,7 @@ def check_vertical(aircraft: Aircraft | str, airspeed: float, altitude: float,
         Naming the rate the reference needs and the rate the aircraft holds.
     """
     ac = Aircraft.resolve(aircraft)
-    fdm = _fdm(ac, airspeed, altitude)
+    fdm = started(ac, _DT, airspeed, altitude, spin_up=5)
     for rate, sign, what in ((climb, 1.0, "climb"), (sink, -1.0, "sink")):
         if rate <= 1e-3:
             continue

@@ -200,6 +200,18 @@ def start_engines(fdm: Any) -> None:
     fdm["propulsion/set-running"] = -1
 
 
+def started(aircraft: Aircraft, dt: float, airspeed: float, altitude: float,
+            spin_up: int = 0) -> Any:
+    """A fresh model of ``aircraft`` at ``airspeed`` [m/s] and ``altitude`` [m]
+    (:func:`set_initial`), its engines started and run for ``spin_up`` steps."""
+    fdm = aircraft.new_fdm(dt)
+    set_initial(fdm, airspeed, altitude)
+    start_engines(fdm)
+    for _ in range(spin_up):
+        fdm.run()
+    return fdm
+
+
 def trim(fdm: Any, airspeed: float, altitude: float, gamma: float = 0.0,
          heading: float = 0.0) -> TrimResult | None:
     """JSBSim's full trim at a true airspeed, altitude, flight-path angle and heading in
