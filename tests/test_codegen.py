@@ -1,6 +1,7 @@
 """The C export (``flatmpc codegen``): the generated project builds without a warning, its
 own unit test and benchmark run, it allocates nothing, and the compiled controller flown
-through the simulator equals the Python controller (paper case, 5 m/s from the east)."""
+through the simulator equals the Python controller (paper case, 5 m/s from the east), with
+either QP solver: OSQP's generated code, or DAQP's sources on the condensed QP."""
 
 from __future__ import annotations
 
@@ -49,12 +50,18 @@ def unit_test_output(project):
     return r.stdout
 
 
+def with_solver(sc, solver):
+    return sc.with_(controller=dataclasses.replace(sc.controller, qp_solver=solver))
+
+
 @pytest.fixture(scope="module")
 def case():
+    """The paper case in 5 m/s from the east, with OSQP (the tests of DAQP's export ask for
+    it by name)."""
     sc = load_scenario("paper")
     sc = sc.with_(simulation=dataclasses.replace(sc.simulation, wind=parse_wind("5@90")))
     tr = plan(sc.mission, sc.limits, sc.planner).trajectory
-    return sc, tr
+    return with_solver(sc, "osqp"), tr
 
 
 @pytest.fixture(scope="module")
@@ -69,6 +76,68 @@ def projects(case, tmp_path_factory):
         build(d)
         out[mode] = d
     return out
+
+
+@pytest.fixture(scope="module")
+def daqp_projects(case, tmp_path_factory):
+    if MISSING is not None:
+        pytest.skip(f"no C toolchain: {MISSING}")
+    sc, tr = case
+    out = {}
+    for mode in ("tracking", "path"):
+        d = tmp_path_factory.mktemp(f"c-daqp-{mode}")
+        generate(with_solver(sc, "daqp"), tr, mode, d, force=True)
+        build(d)
+        out[mode] = d
+    return out
+
+
+def max_position_difference(res_a, res_b):
+    """The largest horizontal distance between two flights, step by step [m], and the
+    number of steps compared (the flights may end a step apart)."""
+    n = min(res_a.steps, res_b.steps)
+    return float(np.max(np.hypot(*(res_a.y[:n, :2] - res_b.y[:n, :2]).T))), n
+
+
+@needs_cc
+@pytest.mark.slow
+@pytest.mark.parametrize("mode", ["tracking", "path"])
+def test_compiled_daqp_controller_flies_the_python_flight(case, daqp_projects, mode):
+    """DAQP is exact: the C and the Python controller solve the same condensed QP to the
+    same active set, so the flights agree to rounding over the whole flight."""
+    sc, tr = case
+    res_py, m_py, res_c, m_c = fly_python_and_c(with_solver(sc, "daqp"), tr, mode,
+                                                daqp_projects[mode])
+    assert m_c.completed and m_py.completed and m_c.solver_failures == 0
+    d, n = max_position_difference(res_py, res_c)
+    assert n > 10000 and d <= 1e-6
+    assert np.max(np.abs(res_py.u[:n] - res_c.u[:n])) < 1e-9
+
+
+@needs_cc
+def test_daqp_project_has_daqp_sources_no_heap_and_its_unit_test_passes(daqp_projects):
+    d = daqp_projects["path"]
+    m = json.loads((d / "manifest.json").read_text())
+    from flatmpc.codegen.daqp_source import installed_version
+
+    assert m["qp_solver"] == "daqp" and m["daqp"] == installed_version()
+    assert "osqp" not in m and not (d / "osqp").exists()
+    for f in ("daqp/src/daqp.c", "daqp/include/api.h", "daqp/fmpc_daqp.c",
+              "daqp/fmpc_daqp_heap.h", "src/flatmpc_qp_daqp.c", "src/flatmpc_qp.h"):
+        assert (d / f).is_file(), f
+    out = unit_test_output(d)
+    assert "ok   no memory taken after init" in out
+    log = (d / "build" / "build.log").read_text()
+    assert not [ln for ln in log.splitlines() if "warning" in ln and "flatmpc_" in ln]
+    if shutil.which("nm") is not None:
+        lib = d / "build" / "libflatmpc_controller.so"
+        r = subprocess.run(["nm", "-D", "--undefined-only", str(lib)], capture_output=True,
+                           text=True)
+        imports = {ln.split()[-1].split("@")[0] for ln in r.stdout.splitlines() if ln.strip()}
+        assert "cos" in imports
+        assert not imports & {"malloc", "calloc", "realloc", "free", "aligned_alloc"}
+    r = subprocess.run([str(d / "build" / "flatmpc_bench"), "1"], capture_output=True, text=True)
+    assert r.returncode == 0 and " 0 failed solves" in r.stdout
 
 
 @needs_cc
@@ -191,11 +260,31 @@ def test_cli_simulate_with_controller(projects, capsys):
 
 @needs_cc
 @pytest.mark.slow
-def test_compiled_speed_linear_equals_python(case, tmp_path):
+def test_compiled_daqp_controller_flies_the_python_flight_on_6dof_in_turbulence(case, tmp_path):
+    """The turn-gain map, the lead, the gust model, the path-frame weights and the capture
+    on the 6-DOF plant in 8 m/s from 45° and moderate turbulence: with DAQP the whole
+    flight agrees to 1e-6 m (OSQP's stops at a tolerance amplify rounding, above)."""
+    sc, tr = case
+    sc = with_solver(sc, "daqp").with_(simulation=dataclasses.replace(
+        sc.simulation, plant="6dof", wind=parse_wind("8@45"), gusts="moderate", seed=3))
+    proj = generate(sc, tr, "path", tmp_path / "p6")
+    build(proj.path)
+    res_py, m_py, res_c, m_c = fly_python_and_c(sc, tr, "path", proj.path)
+    assert m_py.path_error_rms_m > 1.0              # a real disturbance, not the nominal case
+    assert m_c.completed and m_py.completed
+    d, n = max_position_difference(res_py, res_c)
+    assert n > 15000 and d <= 1e-6
+
+
+@needs_cc
+@pytest.mark.slow
+@pytest.mark.parametrize("solver", ["osqp", "daqp"])
+def test_compiled_speed_linear_equals_python(case, tmp_path, solver):
     """``speed-linear``: α as the QP's third input (its column B2 = dt f at the cell's
     point, its box, (8.34) in the clock), with a lead and a turn gain k != 1 so that α
     also scales the lead's virtual time and the bank map is on."""
     sc, tr = case
+    sc = with_solver(sc, solver)
     sc = sc.with_(controller=dataclasses.replace(sc.controller, turn_gain=0.95,
                                                  response_delay_s=0.2, gust_lag_s=0.1))
     proj = generate(sc, tr, "speed-linear", tmp_path / "sl")
@@ -288,3 +377,42 @@ def test_the_codegen_command_writes_a_project_identified_on_the_plant_asked(tmp_
                      *extra]) == 0
         m = json.loads(capsys.readouterr().out)
         assert m["mode"] == "tracking" and Path(m["path"]).is_dir()
+
+
+def _fake_daqp_sdist(path, version):
+    import io
+    import tarfile
+
+    with tarfile.open(path, "w:gz") as tf:
+        for name, text in ((f"daqp-{version}/PKG-INFO", f"Name: daqp\nVersion: {version}\n"),
+                           (f"daqp-{version}/csrc/src/daqp.c", "int x;\n"),
+                           (f"daqp-{version}/csrc/include/api.h", "\n")):
+            data = text.encode()
+            info = tarfile.TarInfo(name)
+            info.size = len(data)
+            tf.addfile(info, io.BytesIO(data))
+    return path
+
+
+def test_daqp_sources_of_another_version_or_missing_are_refused_by_name(case, tmp_path,
+                                                                        monkeypatch, capsys):
+    from flatmpc.codegen.daqp_source import ENV_VAR, daqp_csrc, installed_version
+
+    sc, tr = case
+    old = _fake_daqp_sdist(tmp_path / "daqp-0.0.1.tar.gz", "0.0.1")
+    with pytest.raises(CodegenError, match=r"--daqp-source: DAQP 0\.0\.1 in .*, but the "
+                                           r"installed daqp is"):
+        daqp_csrc(old)
+    with pytest.raises(CodegenError, match="--daqp-source: .* does not exist"):
+        daqp_csrc(tmp_path / "nowhere.tar.gz")
+    monkeypatch.setenv(ENV_VAR, str(old))
+    with pytest.raises(CodegenError, match=f"{ENV_VAR}: DAQP 0.0.1"):
+        daqp_csrc()
+    monkeypatch.delenv(ENV_VAR)
+    same = _fake_daqp_sdist(tmp_path / "same.tar.gz", installed_version())
+    csrc, version = daqp_csrc(same)
+    assert version == installed_version() and (csrc / "src" / "daqp.c").is_file()
+    # the command names the option
+    assert main(["codegen", "--mode", "path", "--qp-solver", "daqp", "--out",
+                 str(tmp_path / "p"), "--daqp-source", str(old)]) == 2
+    assert "--daqp-source: DAQP 0.0.1" in capsys.readouterr().err

@@ -118,12 +118,6 @@ def test_the_speed_search_flies_on_daqp(paper_scenario, paper_trajectory, search
     assert md.path_error_rms_m == pytest.approx(mo.path_error_rms_m, rel=0.05, abs=1e-3)
 
 
-def test_settings_that_need_osqp_refuse_daqp(paper_scenario, paper_trajectory, tmp_path):
-    sc = paper_scenario.with_(controller=dataclasses.replace(paper_scenario.controller,
-                                                             qp_solver="daqp"))
-    from flatmpc.codegen import generate
-
-    with pytest.raises(ScenarioError, match="controller.qp_solver: the C export"):
-        generate(sc, paper_trajectory, "path", tmp_path / "c")
+def test_an_unknown_qp_solver_is_refused_by_name():
     with pytest.raises(ScenarioError, match="controller.qp_solver: expected 'osqp' or 'daqp'"):
         fm.ControllerSettings(qp_solver="qpoases")

@@ -19,8 +19,9 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
         description="Plan the reference of SCENARIO and write a self-contained C99 project of "
                     "its controller: the reference (B-spline), the linearization tables, the "
                     "Voronoi cells, the re-timing, the wind estimator, the limits, the QP "
-                    "(OSQP's own code generation) and the fallback, with a benchmark and a "
-                    "unit test. Fly it with `flatmpc simulate SCENARIO --controller DIR`.")
+                    "(DAQP's sources on the condensed QP, or OSQP's own code generation) and "
+                    "the fallback, with a benchmark and a unit test. Fly it with "
+                    "`flatmpc simulate SCENARIO --controller DIR`.")
     p.add_argument("scenario", nargs="?", default="paper",
                    help="TOML file, mission file or built-in name (default: paper)")
     add_profile_argument(p)
@@ -35,6 +36,12 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
                    help="OSQP's termination test every N iterations (default: the scenario's "
                         "controller.osqp_check_termination, 10; 1 is faster in calm air, "
                         "slower in turbulence)")
+    p.add_argument("--qp-solver", choices=("daqp", "osqp"), default=None,
+                   help="the QP's solver in C (default: the scenario's controller.qp_solver)")
+    p.add_argument("--daqp-source", metavar="PATH", default=None,
+                   help="DAQP's source distribution (daqp-VERSION.tar.gz or its folder), of "
+                        "the installed daqp's version (default: $FLATMPC_DAQP_SOURCE, "
+                        "flatmpc's cache, or pip download)")
     p.add_argument("--force", action="store_true", help="overwrite an existing project")
     p.add_argument("--build", action="store_true",
                    help="also build it with CMake (in DIR/build) and run its unit test")
@@ -63,9 +70,14 @@ def run(args: argparse.Namespace) -> int:
         except ScenarioError as e:
             raise ScenarioError(str(e).replace("controller.osqp_check_termination",
                                                "--check-termination")) from None
+    if args.qp_solver is not None:
+        import dataclasses
+
+        sc = sc.with_(controller=dataclasses.replace(sc.controller, qp_solver=args.qp_solver))
     print_warnings("codegen", sc)
     traj = plan_scenario(sc)
-    proj = generate(sc, traj, args.mode, args.out, force=args.force)
+    proj = generate(sc, traj, args.mode, args.out, force=args.force,
+                    daqp_source=args.daqp_source)
     built = None
     if args.build:
         built = build(proj.path)

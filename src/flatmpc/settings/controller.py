@@ -183,8 +183,8 @@ class ControllerSettings:
         tolerances (``osqp_*``), warm-started; every mode and the C export. ``"daqp"``:
         DAQP's dual active-set method on the QP condensed to the inputs
         (:mod:`flatmpc.control.mpc.condensed`), exact at termination and warm-started
-        from the last working set; every mode in Python (the C export generates OSQP's
-        solver and refuses it).
+        from the last working set; every mode, and the C export (DAQP's own sources on
+        the same condensed QP).
     osqp_max_iter : int
         OSQP's iteration limit per QP, >= 1 (the exported C controller uses the same); it
         bounds the step's worst case. At the limit the last iterate is applied

@@ -11,29 +11,21 @@ if(NOT CMAKE_BUILD_TYPE)
   set(CMAKE_BUILD_TYPE Release)
 endif()
 
-# OSQP's generated solver (embedded mode 2: vector and matrix updates)
-file(GLOB OSQP_SOURCES ${CMAKE_CURRENT_SOURCE_DIR}/osqp/src/*.c)
-add_library(fmpc_osqp STATIC ${OSQP_SOURCES} ${CMAKE_CURRENT_SOURCE_DIR}/osqp/fmpc_workspace.c)
-target_include_directories(fmpc_osqp PUBLIC
-  ${CMAKE_CURRENT_SOURCE_DIR}/osqp
-  ${CMAKE_CURRENT_SOURCE_DIR}/osqp/inc/public
-  ${CMAKE_CURRENT_SOURCE_DIR}/osqp/inc/private)
-target_link_libraries(fmpc_osqp PUBLIC m)
-
+@FMPC_QP_BUILD@
 # the controller: our code builds without a warning under -Wall -Wextra -pedantic
 set(FMPC_WARNINGS -Wall -Wextra -pedantic -Wshadow -Wconversion -Wno-sign-conversion)
-set(FMPC_SOURCES src/flatmpc_controller.c src/flatmpc_data.c)
+set(FMPC_SOURCES src/flatmpc_controller.c src/flatmpc_data.c src/@FMPC_QP_SOURCE@)
 add_library(flatmpc_controller STATIC ${FMPC_SOURCES})
 target_include_directories(flatmpc_controller PUBLIC include PRIVATE src)
 target_compile_options(flatmpc_controller PRIVATE ${FMPC_WARNINGS})
-target_link_libraries(flatmpc_controller PUBLIC fmpc_osqp m)
+target_link_libraries(flatmpc_controller PUBLIC @FMPC_QP_LIB@ m)
 
 # the same as a shared library, for flatmpc's Python simulator (ctypes)
 add_library(flatmpc_controller_shared SHARED ${FMPC_SOURCES})
 set_target_properties(flatmpc_controller_shared PROPERTIES OUTPUT_NAME flatmpc_controller)
 target_include_directories(flatmpc_controller_shared PUBLIC include PRIVATE src)
 target_compile_options(flatmpc_controller_shared PRIVATE ${FMPC_WARNINGS})
-target_link_libraries(flatmpc_controller_shared PRIVATE fmpc_osqp m)
+target_link_libraries(flatmpc_controller_shared PRIVATE @FMPC_QP_LIB@ m)
 
 add_executable(flatmpc_bench bench/flatmpc_bench.c)
 target_include_directories(flatmpc_bench PRIVATE src)

@@ -1,6 +1,6 @@
 /*
  * flatmpc exported controller (C99): one step of flatmpc.control.mpc.MPCController in the
- * `tracking`, `path` or `speed-linear` mode, with OSQP's generated solver for the QP
+ * `tracking`, `path` or `speed-linear` mode, with DAQP or OSQP for the QP (flatmpc_qp.h)
  * (speed-linear: alpha as the QP's third input, flatmpc.control.mpc.plans.SpeedInput).
  *
  * The numbers of the scenario (spline, limits, weights, the QP's structure) are in the
@@ -18,7 +18,7 @@
  *   estimator  flatmpc.control.wind_estimator     mean wind and current wind (alpha-beta)
  *   clock      flatmpc.control.closest_point      closest-point re-timing (8.20) and capture
  *   qp         flatmpc.control.mpc.qp             the vectors, the model and terminal blocks
- *                                                 of the QP, OSQP, the fallback
+ *                                                 of the QP, its solve, the fallback
  */
 #include "flatmpc_controller.h"
 #include "flatmpc_data.h"
@@ -26,8 +26,7 @@
 #include <math.h>
 #include <string.h>
 
-#include "osqp.h"
-#include "fmpc_workspace.h"
+#include "flatmpc_qp.h"
 
 #define NX FMPC_NX
 #define NU FMPC_NU
@@ -164,6 +163,21 @@ static void sampler_init(void) {
     }
 }
 
+/* interp(x, g_tau, fp, GN) on the uniform grid: the interval from the grid step, then the
+ * same interval and formula as the bisection (to rounding of the grid's times) */
+static double interp_grid(double x, const double *fp) {
+    int lo;
+    if (!(x > g_tau[0])) return fp[0];
+    if (!(x < g_tau[GN - 1])) return fp[GN - 1];
+    lo = (int)((x - g_tau[0]) / fmpc_grid_h);
+    if (lo > GN - 2) lo = GN - 2;
+    if (lo < 0) lo = 0;
+    while (lo > 0 && g_tau[lo] > x) --lo;
+    while (lo < GN - 2 && g_tau[lo + 1] <= x) ++lo;
+    if (x == g_tau[lo]) return fp[lo];
+    return (fp[lo + 1] - fp[lo]) / (g_tau[lo + 1] - g_tau[lo]) * (x - g_tau[lo]) + fp[lo];
+}
+
 /* the wind-aware flat maps (8.36)-(8.37) of the 3-DOF UAV with v = z' - w */
 static void flat_maps(double px, double py, double vx, double vy, double ax, double ay,
                       double branch, double x[3], double u[2]) {
@@ -257,10 +271,10 @@ static void timing_init(void) {
     timing_update(zero);
 }
 
-static double timing_rate(double tau) { return interp(tau, g_tau, tm_sigma, GN); }
-static double timing_slope(double tau) { return interp(tau, g_tau, tm_slope, GN); }
+static double timing_rate(double tau) { return interp_grid(tau, tm_sigma); }
+static double timing_slope(double tau) { return interp_grid(tau, tm_slope); }
 static double timing_advance(double tau, double dt) {
-    return interp(interp(tau, g_tau, tm_t, GN) + dt, tm_t, g_tau, GN);
+    return interp(interp_grid(tau, tm_t) + dt, tm_t, g_tau, GN);
 }
 
 /* ===================================================================== model */
@@ -477,7 +491,7 @@ static void tables_init(void) {
         spline_eval(1, t, v); tl_flags[j][2] = v[0]; tl_flags[j][3] = v[1];
         spline_eval(2, t, v); tl_flags[j][4] = v[0]; tl_flags[j][5] = v[1];
         raw = atan2(tl_flags[j][3], tl_flags[j][2]);
-        ref = interp(dmin(dmax(t, fmpc_t0), fmpc_tf), g_tau, g_psi, GN);
+        ref = interp_grid(dmin(dmax(t, fmpc_t0), fmpc_tf), g_psi);
         tl_branch[j] = raw + TWO_PI * round_even((ref - raw) / TWO_PI);
     }
     tables_build(zero, 0);
@@ -720,25 +734,19 @@ static void clock_shown(const double y[6], double x[3]) {
 }
 
 /* ===================================================================== qp */
-static OSQPFloat q_l[FMPC_NCON], q_u[FMPC_NCON], q_q[FMPC_NVAR], q_Px[FMPC_NPX], q_Ax[FMPC_NAX];
-static OSQPFloat q_zx[FMPC_NVAR], q_zy[FMPC_NCON];
+static double q_l[FMPC_NCON], q_u[FMPC_NCON], q_q[FMPC_NVAR], q_Px[FMPC_NPX], q_Ax[FMPC_NAX];
 static double m_A[N][3][3], m_B[N][3][2], m_P[3][3], m_Q[3][3], m_c[N][3];
 static double m_B2[N][3];          /* alpha's column (speed-linear): dt f(x^j, u^j, w)      */
 static double plan_u[N][2], plan_alpha[N];
 static int have_plan, since, cell = -1, cell_key = -1, fail_next = 0;
 static long failures;
-static OSQPFloat rho0;             /* OSQP's step size as generated (its adaptive rho moves it) */
 
 static void qp_reset(void) {
     have_plan = 0;
     since = 0;
     cell = -1;
     cell_key = -1;
-    memset(q_zx, 0, sizeof q_zx);
-    memset(q_zy, 0, sizeof q_zy);
-    osqp_warm_start(&fmpc_solver, q_zx, q_zy);
-    /* a flight after a reset solves as the first one did, whatever rho the last reached */
-    if (fmpc_solver.settings->rho != rho0) osqp_update_rho(&fmpc_solver, rho0);
+    fmpc_qp_reset();
 }
 
 /* the stage weight of cell j (flatmpc.control.mpc.Models.stage_weights): diag(Q), or with
@@ -823,14 +831,14 @@ int fmpc_init(void) {
     rebuilds = 0;
     for (i = 0; i < 9; ++i) m_P[i / 3][i % 3] = fmpc_P0[i];
     for (i = 0; i < 9; ++i) m_Q[i / 3][i % 3] = i % 4 == 0 ? fmpc_Q[i / 3] : 0.0;
-    /* the QP's data as set up (OSQP's workspace holds them scaled): the steps overwrite
-     * the model, terminal and vector entries in place */
+    /* the QP's data as set up: the steps overwrite the model, terminal and vector
+     * entries in place */
     memcpy(q_Px, fmpc_Px0, sizeof q_Px);
     memcpy(q_Ax, fmpc_Ax0, sizeof q_Ax);
     memcpy(q_l, fmpc_l0, sizeof q_l);
     memcpy(q_u, fmpc_u0, sizeof q_u);
     memcpy(q_q, fmpc_q0, sizeof q_q);
-    rho0 = fmpc_solver.settings->rho;
+    if (fmpc_qp_init(q_Px, q_Ax, q_q, q_l, q_u) != 0) return -1;
     st.ready = 1;
     st.info.status = FMPC_NOT_INITIALISED;
     return 0;
@@ -887,7 +895,8 @@ static void lead(double x[3], const double y[6], const double wc[2]) {
 int fmpc_step(double t, const double y[6], double u[2]) {
     double dt, w[2], gust[2], wm[2], up[NQ], tau, tau_plan, t_tau, x[3], dx0[3], lo0[NQ],
         hi0[NQ], upc[NQ], alpha = 1.0;
-    int i, k, changed, P_changed, status, osqp_st;
+    int i, k, changed, P_changed, status, qp_st, iters;
+    const double *s;
     const int r_dyn = fmpc_r_dyn, r_box = fmpc_r_box, r_rate = fmpc_r_rate;
     if (!st.ready) return FMPC_NOT_INITIALISED;
     for (i = 0; i < 6; ++i)
@@ -926,7 +935,7 @@ int fmpc_step(double t, const double y[6], double u[2]) {
         tau_plan = tau + fmpc_lead * timing_rate(tau);   /* the exported modes' lead_alpha is 1 */
     }
     /* 3. the reference of the stages, at the wind-feasible rate */
-    t_tau = interp(tau_plan, g_tau, tm_t, GN);
+    t_tau = interp_grid(tau_plan, tm_t);
     for (k = 0; k <= N; ++k) {
         double tk = k == 0 ? tau_plan : interp(t_tau + fmpc_offsets[k], tm_t, g_tau, GN);
         sample(tk, timing_rate(tk), timing_slope(tk), w, xr[k], ur[k]);
@@ -1000,37 +1009,26 @@ int fmpc_step(double t, const double y[6], double u[2]) {
         if (N > 1) first -= (ur[1][i] - ur[0][i]) / fmpc_sps0;
         q_q[N * 3 + i] = fmpc_s1[i] * first;
     }
-    osqp_update_data_vec(&fmpc_solver, q_q, q_l, q_u);
-    if (changed || P_changed)
-        osqp_update_data_mat(&fmpc_solver, P_changed ? q_Px : OSQP_NULL, OSQP_NULL, FMPC_NPX,
-                             changed ? q_Ax : OSQP_NULL, OSQP_NULL, FMPC_NAX);
     /* 6. solve, or the fallback */
-    osqp_solve(&fmpc_solver);
-    osqp_st = (int)fmpc_solver.info->status_val;
+    qp_st = fmpc_qp_solve(q_Px, q_Ax, P_changed, changed, q_q, q_l, q_u, &s, &iters);
     status = -1;
     if (fail_next > 0) {
         --fail_next;
-        osqp_st = -1;
+        qp_st = -1;
     }
-    if (osqp_st == OSQP_SOLVED || osqp_st == OSQP_SOLVED_INACCURATE || osqp_st == OSQP_MAX_ITER_REACHED) {
-        const OSQPFloat *s = fmpc_solver.solution->x;
-        int ok = 1;
-        for (i = 0; i < N * (3 + NQ); ++i) if (!isfinite(s[i])) { ok = 0; break; }
-        if (ok) {
-            for (k = 0; k < N; ++k) {
-                for (i = 0; i < 2; ++i) plan_u[k][i] = ur[k][i] + s[N * 3 + NQ * k + i];
-                plan_alpha[k] = NQ > 2 ? 1.0 + s[N * 3 + NQ * k + NQ - 1] : 1.0;
-            }
-            for (i = 0; i < 2; ++i) plan_u[0][i] = dmin(dmax(plan_u[0][i], lo0[i]), hi0[i]);
-            if (NQ > 2) plan_alpha[0] = dmin(dmax(plan_alpha[0], lo0[NQ - 1]), hi0[NQ - 1]);
-            alpha = plan_alpha[0];
-            have_plan = 1;
-            since = 0;
-            status = osqp_st == OSQP_SOLVED ? FMPC_OK
-                   : osqp_st == OSQP_MAX_ITER_REACHED ? FMPC_MAX_ITER : FMPC_INACCURATE;
-            u[0] = plan_u[0][0];
-            u[1] = plan_u[0][1];
+    if (qp_st >= 0) {
+        for (k = 0; k < N; ++k) {
+            for (i = 0; i < 2; ++i) plan_u[k][i] = ur[k][i] + s[NQ * k + i];
+            plan_alpha[k] = NQ > 2 ? 1.0 + s[NQ * k + NQ - 1] : 1.0;
         }
+        for (i = 0; i < 2; ++i) plan_u[0][i] = dmin(dmax(plan_u[0][i], lo0[i]), hi0[i]);
+        if (NQ > 2) plan_alpha[0] = dmin(dmax(plan_alpha[0], lo0[NQ - 1]), hi0[NQ - 1]);
+        alpha = plan_alpha[0];
+        have_plan = 1;
+        since = 0;
+        status = qp_st;
+        u[0] = plan_u[0][0];
+        u[1] = plan_u[0][1];
     }
     if (status < 0) {          /* the last plan shifted by the steps since, or the reference */
         int s_idx = 0;
@@ -1052,9 +1050,7 @@ int fmpc_step(double t, const double y[6], double u[2]) {
         if (NQ > 2)
             alpha = dmin(dmax(dmin(dmax(alpha, fmpc_u_min[NQ - 1]), fmpc_u_max[NQ - 1]),
                               lo0[NQ - 1]), hi0[NQ - 1]);
-        memset(q_zx, 0, sizeof q_zx);
-        memset(q_zy, 0, sizeof q_zy);
-        osqp_warm_start(&fmpc_solver, q_zx, q_zy);
+        fmpc_qp_forget();
     }
     /* 7. the QP's bank to the command, within the real limits */
     if (fmpc_turn_k != 1.0) {
@@ -1076,7 +1072,7 @@ int fmpc_step(double t, const double y[6], double u[2]) {
     for (i = 0; i < 2; ++i) st.info.u_ref[i] = ur[0][i];
     st.info.cell = cell;
     st.info.status = status;
-    st.info.iterations = (int)fmpc_solver.info->iter;
+    st.info.iterations = iters;
     st.info.rebuilds = rebuilds;
     st.info.failures = failures;
     return status;

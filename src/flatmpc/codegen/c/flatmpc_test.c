@@ -7,6 +7,7 @@
 
 #include "flatmpc_controller.h"
 #include "flatmpc_data.h"
+#include "flatmpc_qp.h"
 
 static int failed = 0;
 
@@ -103,14 +104,16 @@ static double fly(double seconds, double dx, double dy, double tail, int *limits
 int main(void) {
     double y[6] = {0.0, 0.0, 0.0, 0.0, 0.0, 0.0}, u[2] = {0.0, 0.0}, u_first[2], u_again[2], d;
     int ok, st;
+    long memory;
     check(fmpc_step(0.0, y, u) == FMPC_NOT_INITIALISED, "a step before init is refused", 0.0);
     check(fmpc_init() == 0, "init", 0.0);
+    memory = fmpc_qp_memory();
     /* on the reference: follows it within 0.5 m, inside every limit */
     d = fly(20.0, 0.0, 0.0, 15.0, &ok, u_first);
     check(ok, "20 s on the reference: every step solved, inside the box and rate limits", 0.0);
     check(d < 0.5, "20 s on the reference: within 0.5 m of the reference point", d);
     /* a reset starts the same flight again: the same first command, to rounding (the reset
-     * restores OSQP's step size rho, which the last flight adapted) */
+     * restores the solver's first state: OSQP's step size rho, DAQP's empty working set) */
     fly(0.02, 0.0, 0.0, 0.0, &ok, u_again);
     check(fabs(u_again[0] - u_first[0]) <= 1e-12 && fabs(u_again[1] - u_first[1]) <= 1e-12,
           "reset repeats the first command (to 1e-12)", u_again[1] - u_first[1]);
@@ -159,5 +162,7 @@ int main(void) {
     d = fly(40.0, 0.0, 15.0, 5.0, &ok, NULL);
     check(ok, "15 m off: every step solved, inside the limits", 0.0);
     check(d < 1.0, "15 m off: within 1 m after 35 s", d);
+    /* the solver took its memory at init and nothing after, failures and resets included */
+    check(fmpc_qp_memory() == memory, "no memory taken after init", (double)fmpc_qp_memory());
     return failed;
 }

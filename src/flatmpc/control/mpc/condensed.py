@@ -33,7 +33,8 @@ from flatmpc.errors import SolverError
 __all__ = ["DAQP_EXIT", "DEFAULT_DAQP", "CondensedQP"]
 
 #: DAQP settings used unless overridden.
-DEFAULT_DAQP: dict[str, Any] = {"iter_limit": 1000, "primal_tol": 1e-9, "dual_tol": 1e-12}
+DEFAULT_DAQP: dict[str, Any] = {"iter_limit": 1000, "primal_tol": 1e-9, "dual_tol": 1e-12,
+                                "eq_reduction": -1}
 
 #: DAQP's exit flags: > 0 solved; the others name the failure.
 DAQP_EXIT = {1: "solved", 2: "solved (soft)", -1: "infeasible", -2: "cycling",
@@ -120,6 +121,8 @@ class CondensedQP:
         self._ub, self._ug = self._bu[:self.n_free], self._bu[self.n_free:]
         self._lb, self._lg = self._bl[:self.n_free], self._bl[self.n_free:]
         self._f = np.empty(self.n_free)
+        self._lb_rows = np.empty(self._bound_rows.size)
+        self._ub_rows = np.empty(self._bound_rows.size)
         self._shift = np.empty(ng)
         self._model: Any = None
         self._z = np.zeros(n)
@@ -185,14 +188,16 @@ class CondensedQP:
         np.subtract(self._u[self._gen_rows], shift, out=self._ug)
         np.maximum(self._lg, -_BIG, out=self._lg)
         np.minimum(self._ug, _BIG, out=self._ug)
-        self._lb[self._bound_vars] = self._l[self._bound_rows]
-        self._ub[self._bound_vars] = self._u[self._bound_rows]
+        np.maximum(self._l[self._bound_rows], -_BIG, out=self._lb_rows)
+        np.minimum(self._u[self._bound_rows], _BIG, out=self._ub_rows)
+        self._lb[self._bound_vars] = self._lb_rows
+        self._ub[self._bound_vars] = self._ub_rows
         bupper, blower = self._bu, self._bl
         if self._model is None:
             self._model = self._daqp.Model()
+            self._model.settings = dict(self.settings)     # the set-up sees them
             self._model.setup(self._H, f, self._Cg, bupper, blower,
                               np.zeros(bupper.size, np.int32))
-            self._model.settings = dict(self.settings)
         elif self._new_matrices:
             self._model.update(H=self._H, f=f, A=self._Cg, bupper=bupper, blower=blower)
         else:
