@@ -1,8 +1,8 @@
 """One controller step in C, in Python and in do-mpc, measured in one run.
 
 Run: ``python benchmarks/bench_codegen.py [--modes tracking,path,speed-linear]
-[--check-termination 10,1] [--no-dompc] [--json F]`` (do-mpc: ``pip install do-mpc``, in
-the ``bench`` extra).
+[--qp-solvers daqp,osqp] [--check-termination 10] [--no-dompc] [--json F]`` (do-mpc:
+``pip install do-mpc``, in the ``bench`` extra).
 
 The case is the README's: the paper reference on the 3-DOF plant under 5 m/s from the
 east, started on the reference. For each exported mode it
@@ -19,8 +19,8 @@ east, started on the reference. For each exported mode it
    plant in 4 m/s from the north-east with moderate turbulence (seed 1), timed through
    ctypes: the realistic case, where a step's QP takes tens of iterations.
 
-All of it for each value of ``controller.osqp_check_termination`` given (OSQP's
-termination test every N iterations: 1 is the fastest on the calm case, 10 in turbulence).
+All of it for each QP solver (``controller.qp_solver``), and for OSQP for each value of
+``controller.osqp_check_termination`` given (its termination test every N iterations).
 
 Then a do-mpc controller of the same problem (the nonlinear 3-DOF model (8.35) with the
 wind as a known parameter, 20 stages over the same 9 s, the same Q (with ``Q_frame =
@@ -164,20 +164,26 @@ def dompc_steps(sc, traj, seconds: float = 10.0) -> dict[str, float]:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--modes", default="tracking,path,speed-linear")
-    ap.add_argument("--check-termination", default="10,1",
-                    help="values of controller.osqp_check_termination to measure")
+    ap.add_argument("--qp-solvers", default="daqp,osqp",
+                    help="values of controller.qp_solver to measure")
+    ap.add_argument("--check-termination", default="10",
+                    help="values of controller.osqp_check_termination to measure (OSQP)")
     ap.add_argument("--no-dompc", action="store_true")
     ap.add_argument("--dompc-seconds", type=float, default=10.0)
     ap.add_argument("--json", metavar="FILE")
     a = ap.parse_args(argv)
     sc0, traj = _case()
     out: dict[str, dict] = {}
-    cases = [(int(ct), m) for ct in a.check_termination.split(",") if ct
-             for m in a.modes.split(",") if m]
+    modes = [m for m in a.modes.split(",") if m]
+    cases = [(q, int(ct), m) for q in a.qp_solvers.split(",") if q
+             for ct in (a.check_termination.split(",") if q == "osqp" else ["10"]) if ct
+             for m in modes]
     with tempfile.TemporaryDirectory() as tmp:
-        for ct, mode in cases:
-            sc = sc0.with_(controller=dataclasses.replace(sc0.controller, osqp_check_termination=ct))
-            d = Path(tmp) / f"{mode}-{ct}"
+        for solver, ct, mode in cases:
+            sc = sc0.with_(controller=dataclasses.replace(
+                sc0.controller, qp_solver=solver, osqp_check_termination=ct))
+            tag = f"{solver}, check_termination={ct}" if solver == "osqp" else solver
+            d = Path(tmp) / f"{mode}-{solver}-{ct}"
             t = time.perf_counter()
             generate(sc, traj, mode, d)
             build(d)
@@ -193,7 +199,7 @@ def main(argv=None) -> int:
             # that plant's turn gain), timed through ctypes
             sc6 = sc.with_(simulation=dataclasses.replace(
                 sc.simulation, plant="6dof", wind=parse_wind("4@45"), gusts="moderate", seed=1))
-            d6 = Path(tmp) / f"{mode}-{ct}-6dof"
+            d6 = Path(tmp) / f"{mode}-{solver}-{ct}-6dof"
             generate(sc6, traj, mode, d6)
             build(d6)
             r6, m6 = run_case(sc6, traj, mode,
@@ -201,7 +207,7 @@ def main(argv=None) -> int:
             s6 = 1e6 * r6.solve_s
             turb = {"median_us": float(np.median(s6)), "p99_us": float(np.percentile(s6, 99)),
                     "path_error_rms_m": m6.path_error_rms_m}
-            out[f"{mode}, check_termination={ct}"] = {"c": cb, "c_6dof_turbulence_via_ctypes": turb,
+            out[f"{mode}, {tag}"] = {"c": cb, "c_6dof_turbulence_via_ctypes": turb,
                          "generate_and_build_s": t_build,
                          "python": {"median_ms": m_py.solve_ms_median, "p99_ms": m_py.solve_ms_p99,
                                     "path_error_rms_m": m_py.path_error_rms_m},
@@ -209,7 +215,7 @@ def main(argv=None) -> int:
                                           "p99_ms": m_c.solve_ms_p99,
                                           "path_error_rms_m": m_c.path_error_rms_m},
                          "metrics_max_abs_diff_m": diff}
-            print(f"{mode:9s} check every {ct:2d}: C {cb['median_us']:6.1f} us median, p99 {cb['p99_us']:6.1f} us | "
+            print(f"{mode:12s} {tag:28s}: C {cb['median_us']:6.1f} us median, p99 {cb['p99_us']:6.1f} us | "
                   f"Python {1e3 * m_py.solve_ms_median:6.1f} us, p99 {1e3 * m_py.solve_ms_p99:6.1f} us | "
                   f"C by ctypes {1e3 * m_c.solve_ms_median:5.1f} us | metrics differ by {diff:.2g} m "
                   f"(generate + build {t_build:.1f} s) | 6-DOF 4 m/s moderate, C by ctypes "

@@ -119,5 +119,5 @@ def test_the_speed_search_flies_on_daqp(paper_scenario, paper_trajectory, search
 
 
 def test_an_unknown_qp_solver_is_refused_by_name():
-    with pytest.raises(ScenarioError, match="controller.qp_solver: expected 'osqp' or 'daqp'"):
+    with pytest.raises(ScenarioError, match="controller.qp_solver: expected 'daqp' or 'osqp'"):
         fm.ControllerSettings(qp_solver="qpoases")

@@ -370,7 +370,7 @@ def test_osqp_max_iter_bounds_every_qp_and_names_its_field(paper_scenario, paper
         dataclasses.replace(paper_scenario.controller, osqp_max_iter=0)
     runs = {}
     for limit in (150, 1):
-        sc = _scenario(paper_scenario, "5@90", osqp_max_iter=limit)
+        sc = _scenario(paper_scenario, "5@90", osqp_max_iter=limit, qp_solver="osqp")
         ctrl = PathMPC(paper_trajectory, sc.limits, on_3dof(sc.controller))
         res, m = fly(ctrl, sc, paper_trajectory, t_end=3.0)
         assert all(h.mpc._settings["max_iter"] == limit for h in ctrl.horizons.values())

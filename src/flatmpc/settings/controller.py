@@ -178,13 +178,15 @@ class ControllerSettings:
         on the 3-DOF paper case, where it converges in 2–9 iterations, 1 is the fastest
         (C: 14.4 µs against 37.0 µs median, 2026-12-15); ``benchmarks/bench_codegen.py``
         measures both.
-    qp_solver : {"osqp", "daqp"}
-        The QP's solver. ``"osqp"`` (default): OSQP's ADMM on the sparse QP, to its
-        tolerances (``osqp_*``), warm-started; every mode and the C export. ``"daqp"``:
-        DAQP's dual active-set method on the QP condensed to the inputs
+    qp_solver : {"daqp", "osqp"}
+        The QP's solver, for every mode and the C export. ``"daqp"`` (default): DAQP's
+        dual active-set method on the QP condensed to the inputs
         (:mod:`flatmpc.control.mpc.condensed`), exact at termination and warm-started
-        from the last working set; every mode, and the C export (DAQP's own sources on
-        the same condensed QP).
+        from the last working set; its condensation is redone when the model or the
+        terminal weight changes (a new Voronoi cell). ``"osqp"``: OSQP's ADMM on the
+        sparse QP, to its tolerances (``osqp_*``), warm-started; its work grows linearly
+        with the horizon, where the condensed QP's set-up grows with its cube, so it
+        suits long horizons and ``model = "time-varying"`` (a new model every step).
     osqp_max_iter : int
         OSQP's iteration limit per QP, >= 1 (the exported C controller uses the same); it
         bounds the step's worst case. At the limit the last iterate is applied
@@ -228,7 +230,7 @@ class ControllerSettings:
     wind_tol: float = 0.5
     osqp_check_termination: int = 10
     osqp_max_iter: int = 150
-    qp_solver: str = "osqp"
+    qp_solver: str = "daqp"
 
     def __post_init__(self) -> None:
         number("controller.Te", self.Te, lo=0.0, lo_open=True)
@@ -303,8 +305,8 @@ class ControllerSettings:
         number("controller.wind_tol", self.wind_tol, lo=0.0)
         integer("controller.osqp_check_termination", self.osqp_check_termination, lo=1)
         integer("controller.osqp_max_iter", self.osqp_max_iter, lo=1)
-        if self.qp_solver not in ("osqp", "daqp"):
-            raise ScenarioError(f"controller.qp_solver: expected 'osqp' or 'daqp', got "
+        if self.qp_solver not in ("daqp", "osqp"):
+            raise ScenarioError(f"controller.qp_solver: expected 'daqp' or 'osqp', got "
                                 f"{self.qp_solver!r}")
         tg = self.turn_gain
         if tg not in ("identify", "estimate"):

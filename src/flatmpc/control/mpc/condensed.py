@@ -199,7 +199,9 @@ class CondensedQP:
             self._model.setup(self._H, f, self._Cg, bupper, blower,
                               np.zeros(bupper.size, np.int32))
         elif self._new_matrices:
-            self._model.update(H=self._H, f=f, A=self._Cg, bupper=bupper, blower=blower)
+            # (with no general row DAQP's wrapper takes no A: it cannot index an empty one)
+            self._model.update(H=self._H, f=f, A=self._Cg if self._Cg.shape[0] else None,
+                               bupper=bupper, blower=blower)
         else:
             self._model.update(f=f, bupper=bupper, blower=blower)
         self._new_matrices = False

@@ -223,7 +223,10 @@ class LinearMPC:
         Calls to :meth:`solve` per prediction stage (``dt_pred / Te``), uniform or per
         stage; used by the fallback to shift the last plan in time.
     osqp_settings : dict, optional
-        Overrides of :data:`DEFAULT_OSQP`.
+        Overrides of :data:`DEFAULT_OSQP` (``qp_solver = "osqp"``).
+    qp_solver : {"daqp", "osqp"}
+        DAQP on the QP condensed to the inputs (default), or OSQP on the sparse QP
+        (:attr:`~flatmpc.settings.controller.ControllerSettings.qp_solver`).
 
     Notes
     -----
@@ -239,7 +242,7 @@ class LinearMPC:
                  slack_quad: float = 1.0, angle_states: tuple[int, ...] = (),
                  steps_per_stage: Any = 1.0, rate_penalty: str = "deviation",
                  coupled_states: tuple[tuple[int, int], ...] = (),
-                 osqp_settings: dict[str, Any] | None = None, qp_solver: str = "osqp") -> None:
+                 osqp_settings: dict[str, Any] | None = None, qp_solver: str = "daqp") -> None:
         for name, v, lo in (("n_x", n_x, 1), ("n_u", n_u, 1), ("horizon", horizon, 1)):
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < lo:
                 raise ScenarioError(f"{name}: expected an integer >= {lo}, got {v!r}")
