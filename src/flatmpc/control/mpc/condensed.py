@@ -115,6 +115,12 @@ class CondensedQP:
         self._bound_vars = var_of[self._bound_rows]
         self._gen_rows = np.setdiff1d(others, self._bound_rows)
         ng = self._gen_rows.size
+        # blocks that the structure makes zero, whose products the condensation skips: the
+        # cost's state-input cross terms, the general rows' state columns
+        Pc = P.tocoo()
+        self._Pxw_zero = not np.any((Pc.row < self.n_elim) & (Pc.col >= self.n_elim))
+        Ag = Ar[self._gen_rows].tocoo()
+        self._Cx_zero = not np.any(Ag.col < self.n_elim)
         # per-step buffers: simple bounds first, then the general rows (DAQP's layout)
         self._bu = np.full(self.n_free + ng, _BIG)
         self._bl = np.full(self.n_free + ng, -_BIG)
@@ -123,7 +129,7 @@ class CondensedQP:
         self._f = np.empty(self.n_free)
         self._lb_rows = np.empty(self._bound_rows.size)
         self._ub_rows = np.empty(self._bound_rows.size)
-        self._shift = np.empty(ng)
+        self._shift = np.zeros(ng)
         self._model: Any = None
         self._z = np.zeros(n)
         self._lam = np.zeros(self.n_free)
@@ -162,14 +168,22 @@ class CondensedQP:
             self._S = -self._T @ Ew
             C = Ad[self._gen_rows]
             self._Cx, Cw = C[:, :ne], C[:, ne:]
-            self._Cg = self._Cx @ self._S + Cw                     # condensed general rows
-            self._K = self._Cx @ self._T                            # their shift per unit of e
+            if self._Cx_zero:           # the general rows bound inputs only (rate limits)
+                self._Cg = np.ascontiguousarray(Cw)
+                self._K = np.zeros((C.shape[0], ne))
+            else:
+                self._Cg = self._Cx @ self._S + Cw                 # condensed general rows
+                self._K = self._Cx @ self._T                        # their shift per unit of e
         P, S, T = self._P, self._S, self._T
         Pxx, Pxw, Pww = P[:ne, :ne], P[:ne, ne:], P[ne:, ne:]
         SP = S.T @ Pxx
-        H = SP @ S + S.T @ Pxw + Pxw.T @ S + Pww
+        H = SP @ S + Pww
+        if not self._Pxw_zero:
+            SPxw = S.T @ Pxw
+            H += SPxw + SPxw.T
+            SP += Pxw.T
         self._H = 0.5 * (H + H.T)
-        self._G = (SP + Pxw.T) @ T        # f = G e + Sᵀ q_x + q_w
+        self._G = SP @ T                  # f = G e + Sᵀ q_x + q_w
         self._new_matrices = True         # DAQP keeps its working set through the update
 
     # --- solve --------------------------------------------------------------------------
@@ -183,7 +197,7 @@ class CondensedQP:
         f += q[ne:]
         if np.any(q[:ne]):
             f += self._S.T @ q[:ne]
-        shift = np.matmul(self._K, e, out=self._shift)
+        shift = self._shift if self._Cx_zero else np.matmul(self._K, e, out=self._shift)
         np.subtract(self._l[self._gen_rows], shift, out=self._lg)
         np.subtract(self._u[self._gen_rows], shift, out=self._ug)
         np.maximum(self._lg, -_BIG, out=self._lg)
