@@ -87,6 +87,7 @@ class CondensedQP:
         self._P_lin = _dense_positions(P)
         self._A_lin = _dense_positions(A)
         self._Pd = np.zeros((n, n))
+        self._P = np.zeros((n, n))
         self._Ad = np.zeros((m, n))
         rows = np.arange(m)
         eq = rows[eq_rows]
@@ -121,6 +122,8 @@ class CondensedQP:
         self._Pxw_zero = not np.any((Pc.row < self.n_elim) & (Pc.col >= self.n_elim))
         Ag = Ar[self._gen_rows].tocoo()
         self._Cx_zero = not np.any(Ag.col < self.n_elim)
+        self._K0 = np.zeros((ng, self.n_elim))
+        self._eye = np.eye(self.n_elim)
         # per-step buffers: simple bounds first, then the general rows (DAQP's layout)
         self._bu = np.full(self.n_free + ng, _BIG)
         self._bl = np.full(self.n_free + ng, -_BIG)
@@ -157,20 +160,25 @@ class CondensedQP:
         if Px is not None:
             Pd = self._Pd
             Pd.flat[self._P_lin] = Px                   # the upper triangle
-            self._P = Pd + Pd.T - np.diag(np.diag(Pd))
+            P = np.add(Pd, Pd.T, out=self._P)           # in place: no new 100 x 100 arrays
+            P.flat[::P.shape[0] + 1] = Pd.flat[::P.shape[0] + 1]
         if Ax is not None:
             Ad = self._Ad
             Ad.flat[self._A_lin] = Ax
-            E = Ad[self._eq]
+            E = Ad[self._eq_rows]                       # a view: the rows are contiguous
             Ex, Ew = E[:, :ne], E[:, ne:]
-            # E_x is block lower-bidiagonal with identity blocks: triangular
-            self._T = sla.solve_triangular(Ex, np.eye(ne), lower=True, unit_diagonal=False)
-            self._S = -self._T @ Ew
+            # E_x is block lower-bidiagonal with identity blocks: triangular (finite: the
+            # model's matrices are checked where they are made)
+            self._T = sla.solve_triangular(Ex, self._eye, lower=True, unit_diagonal=False,
+                                           check_finite=False)
+            S = self._T @ Ew
+            np.negative(S, out=S)
+            self._S = S
             C = Ad[self._gen_rows]
             self._Cx, Cw = C[:, :ne], C[:, ne:]
             if self._Cx_zero:           # the general rows bound inputs only (rate limits)
                 self._Cg = np.ascontiguousarray(Cw)
-                self._K = np.zeros((C.shape[0], ne))
+                self._K = self._K0
             else:
                 self._Cg = self._Cx @ self._S + Cw                 # condensed general rows
                 self._K = self._Cx @ self._T                        # their shift per unit of e
