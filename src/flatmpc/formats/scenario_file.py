@@ -38,7 +38,7 @@ from flatmpc.settings import (ControllerSettings, Event, Limits, Mission, Moving
                               PlannerSettings, Scenario, SimulationSettings, Wind)
 from flatmpc.validate import number, points, table, vector
 
-__all__ = ["builtin_names", "load_scenario", "parse_scenario"]
+__all__ = ["TOML_ONLY_KEYS", "builtin_names", "load_scenario", "parse_scenario", "scenario_tables"]
 
 # --------------------------------------------------------------------------- parsing
 _MISSION_KEYS = {"start", "start_heading", "start_airspeed", "waypoints", "file", "origin",
@@ -48,8 +48,50 @@ _LIMIT_KEYS = {"profile", "airspeed", "bank", "airspeed_rate", "bank_rate", "cli
 _SIM_KEYS = {"wind", "wind_speed", "wind_from_deg", "plant", "aircraft", "gusts", "seed", "margin_s",
              "path_start", "path_start_heading", "noise_std", "delay_steps", "nan_rate",
              "outlier_rate"}
+_EVENT_KEYS = {"at", "waypoints"}
+_TARGET_KEYS = {"times", "positions", "replan_period"}
 _TOP_KEYS = {"name", "mission", "limits", "controller", "planner", "simulation", "events",
              "moving_target"}
+
+#: The keys of a scenario file that are not a field of the settings dataclass of their
+#: table, with their type and meaning (the fields' own are in the dataclasses' docstrings).
+TOML_ONLY_KEYS: dict[str, tuple[str, str]] = {
+    "mission.file": ("str", "A mission file (QGroundControl `.plan`, MAVLink `.waypoints` / "
+                     "`.txt`), relative to the TOML file, instead of `start` and `waypoints`."),
+    "mission.origin": ("[lat_deg, lon_deg, alt_m]", "The geodetic origin of the local frame "
+                       "(north, east, up) of `start` and `waypoints`."),
+    "mission.hold_s": ("float", "How long a mission file's NAV_LOITER_UNLIM is held [s] "
+                       "(default one turn); only with `file`."),
+    "mission.floor_m": ("float", "Warn of every waypoint below this altitude [m]."),
+    "limits.profile": ("str", "A named limit set (`flatmpc.settings.profiles.PROFILES`); the "
+                       "table's other keys override it key by key."),
+    "limits.airspeed": ("[min, max]", "Airspeed range [m/s], `0 < min <= max` "
+                        "(`Limits.airspeed_min`, `Limits.airspeed_max`)."),
+    "simulation.wind_speed": ("float", "Steady wind speed [m/s], with `wind_from_deg`, "
+                              "instead of `wind`."),
+    "simulation.wind_from_deg": ("float", "The direction the steady wind blows from [deg], "
+                                 "clockwise from north (meteorological)."),
+    "events.at": ("float", "Time of a replanning event [s]."),
+    "events.waypoints": ("[[x, y, h], ...]", "The waypoints flown from that time on."),
+    "moving_target.times": ("[float, ...]", "Times of the target's positions [s]."),
+    "moving_target.positions": ("[[x, y, h], ...]", "The target's positions at those times."),
+    "moving_target.replan_period": ("float", "Period of the replanning toward the target [s] "
+                                    "(default 10)."),
+}
+
+
+def scenario_tables() -> dict[str, tuple[frozenset[str], type | None]]:
+    """The tables of a scenario file: ``name -> (keys, settings dataclass or None)``
+    (what :func:`parse_scenario` accepts; a key is a field of the dataclass unless it is
+    in :data:`TOML_ONLY_KEYS`)."""
+    return {"mission": (frozenset(_MISSION_KEYS), Mission),
+            "limits": (frozenset(_LIMIT_KEYS), Limits),
+            "controller": (frozenset(f.name for f in fields(ControllerSettings)),
+                           ControllerSettings),
+            "planner": (frozenset(f.name for f in fields(PlannerSettings)), PlannerSettings),
+            "simulation": (frozenset(_SIM_KEYS), SimulationSettings),
+            "events": (frozenset(_EVENT_KEYS), None),
+            "moving_target": (frozenset(_TARGET_KEYS), None)}
 
 
 def _dataclass_from(cls: type, where: str, values: Mapping[str, Any]) -> Any:
@@ -188,7 +230,7 @@ def parse_scenario(data: Mapping[str, Any], name: str = "scenario", source: str 
             raise ScenarioError(f"[[events]]: expected an array of tables, got {evs!r}")
         events = []
         for i, ev in enumerate(evs):
-            e = table(f"events[{i}]", ev, {"at", "waypoints"})
+            e = table(f"events[{i}]", ev, _EVENT_KEYS)
             if "at" not in e or "waypoints" not in e:
                 raise ScenarioError(f"events[{i}]: expected keys 'at' and 'waypoints'")
             w = points(f"events[{i}].waypoints", e["waypoints"])
@@ -196,7 +238,7 @@ def parse_scenario(data: Mapping[str, Any], name: str = "scenario", source: str 
             events.append(Event(number(f"events[{i}].at", e["at"], lo=0.0), w))
         target = None
         if "moving_target" in data:
-            mtab = table("moving_target", data["moving_target"], {"times", "positions", "replan_period"})
+            mtab = table("moving_target", data["moving_target"], _TARGET_KEYS)
             for k in ("times", "positions"):
                 if k not in mtab:
                     raise ScenarioError(f"moving_target.{k}: missing key")
