@@ -1,11 +1,11 @@
 site_name: flatmpc
 site_description: Flat B-spline trajectories and MPC path following for fixed-wing UAVs
-repo_url: https://github.com/flatmpc/flatmpc
 docs_dir: docs
 site_dir: site
 strict: true
 exclude_docs: |
   gen_reference.py
+  griffe_roles.py
   bench_codegen.json
   sweep/*.csv
   sweep/*.json
@@ -29,6 +29,8 @@ plugins:
         python:
           paths: [src]
           options:
+            extensions:
+              - docs/griffe_roles.py:SphinxRoles
             docstring_style: numpy
             show_source: false
             show_root_heading: true

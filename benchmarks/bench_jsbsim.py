@@ -16,9 +16,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
-import platform
 import statistics
-import subprocess
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -75,12 +73,14 @@ def main(argv: list[str] | None = None) -> int:
         results = list(ex.map(fly, jobs))
     wall = time.perf_counter() - t0
     by = {r["job"][:4]: r for r in results}
-    commit = subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"],
-                            capture_output=True, text=True).stdout.strip()
-    lines = [f"JSBSim benchmark: commit {commit}, {time.strftime('%Y-%m-%d')}, "
-             f"{platform.processor() or platform.machine()}, python {platform.python_version()}; "
-             f"`python benchmarks/bench_jsbsim.py {' '.join(argv or sys.argv[1:])}` "
-             f"({wall:.0f} s wall)", "",
+    from results_page import header, write          # this script's folder is on sys.path
+
+    lines = [header("JSBSim aircraft", "bench_jsbsim.py", argv, wall,
+                    ("numpy", "jsbsim", "daqp")),
+             "Every MPC mode and L1 on the c172p and J3Cub scenarios (`scenarios/c172p.toml`, "
+             "`scenarios/j3cub.toml`), calm, in steady wind and in JSBSim's light and moderate "
+             "turbulence; `rms / L1` is the flight's path error rms over L1's on the same case.",
+             "",
              "| aircraft | condition | seed | mode | completed | rms [m] | max [m] | rms / L1 |",
              "|---|---|---|---|---|---|---|---|"]
     ratios: dict[tuple[str, str, str], list[float]] = {}
@@ -102,8 +102,7 @@ def main(argv: list[str] | None = None) -> int:
     text = "\n".join(lines)
     print(text)
     if args.markdown:
-        Path(args.markdown).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.markdown).write_text(text + "\n")
+        write(args.markdown, text)
     return 0
 
 

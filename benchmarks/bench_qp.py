@@ -144,7 +144,11 @@ def main() -> None:
                     help="one plant's case only")
     ap.add_argument("--exact-every", type=int, default=0, metavar="K",
                     help="compare every K-th QP with a high-accuracy solve (0: none)")
+    ap.add_argument("--markdown", metavar="PAGE", default=None,
+                    help="also write the table as a results page (docs/results/qp-solvers.md)")
     args = ap.parse_args()
+    t0 = time.perf_counter()
+    rows: list[str] = []
     sc = fm.load_scenario("paper")
     traj = fm.plan_scenario(sc)
     modes = ("path",) if args.quick else MODES
@@ -160,6 +164,12 @@ def main() -> None:
                 for solver in SOLVERS:
                     r[solver] = x = fly(sc, traj, mode, solver, plant, speed, from_deg, gusts,
                                         args.exact_every)
+                    rows.append(f"| {plant} | {speed:g} m/s from {from_deg:g}° | {gusts} | {mode} "
+                                f"| {solver} | {x['median']:.3f} | {x['p99']:.3f} "
+                                f"| {x['qp_median']:.1f} | {x['qp_p99']:.1f} | {x['max_iter']} "
+                                f"| {x['failures']} | {x['rms']:.4f} | {x['completed']} | "
+                                + (f"{x['checked']} | {x['gap']:.1e} | {x['violation']:.1e} |"
+                                   if exact else "– | – | – |"))
                     print(f"{plant:5} {f'{speed:g}@{from_deg:g}':8} {gusts:9} {mode:13} "
                           f"{solver:6} {x['median']:6.3f} {x['p99']:6.3f} {x['qp_median']:7.1f} "
                           f"{x['qp_p99']:7.1f} {x['max_iter']:6d} {x['failures']:4d} "
@@ -169,8 +179,23 @@ def main() -> None:
                           + ("" if x["completed"] else "  (not completed)")
                           + (f"  ({x['reference_failures']} reference solves failed)"
                              if x["reference_failures"] else ""), flush=True)
-                print(f"{'':42} p99 daqp / osqp: step {r['daqp']['p99'] / r['osqp']['p99']:.2f}, "
-                      f"QP {r['daqp']['qp_p99'] / r['osqp']['qp_p99']:.2f}", flush=True)
+                ratio = (f"step {r['daqp']['p99'] / r['osqp']['p99']:.2f}, "
+                         f"QP {r['daqp']['qp_p99'] / r['osqp']['qp_p99']:.2f}")
+                rows.append(f"| {plant} | | | {mode} | p99 daqp / osqp | {ratio} "
+                            "| | | | | | | | | | |")
+                print(f"{'':42} p99 daqp / osqp: {ratio}", flush=True)
+    if args.markdown:
+        from results_page import header, write      # this script's folder is on sys.path
+
+        cols = ("| plant | wind | gusts | mode | solver | step median [ms] | step p99 [ms] "
+                "| QP median [µs] | QP p99 [µs] | steps at iteration limit | failures "
+                "| path rms [m] | completed | QPs checked | objective gap max "
+                "| violation max |")
+        write(args.markdown, "\n".join([
+            header("The QP solvers: DAQP and OSQP", "bench_qp.py", None,
+                   time.perf_counter() - t0),
+            __doc__.split("\n\n", 1)[1].split("\nthen the ratios")[0].strip(), "",
+            cols, "|" + "---|" * (cols.count("|") - 1), *rows]))
 
 
 if __name__ == "__main__":

@@ -16,7 +16,7 @@ path).
         [--directions 0,90,180,270] [--seeds 0] [--calm-seeds N] [--headings 0,90,180,270]
         [--only all|6dof|3dof] [--speeds 0,4,8] [--gusts light,moderate]
         [--offsets 50,150,300] [--bank-rate 0.04] [--noise SX,SY,SPSI,SH,SVA,SPHI]
-        [--set FIELD=VALUE ...] [--out FILE.json]
+        [--set FIELD=VALUE ...] [--out FILE.json] [--markdown PAGE]
 
 A calm-air class has no wind directions, so it flies as many turbulence seeds as a windy
 class has flights (``len(directions) × len(seeds)``: the ``--seeds``, then the next
@@ -245,7 +245,9 @@ def main() -> None:
                     help="turbulence seeds of a calm-air class (default: as many flights as a "
                          "windy class, directions x seeds: --seeds, then the next integers)")
     ap.add_argument("--headings", default="0,90,180,270")
-    ap.add_argument("--out", default=None)
+    ap.add_argument("--out", default=None, help="also write every flight's row to FILE.json")
+    ap.add_argument("--markdown", metavar="PAGE", default=None,
+                    help="also write the table as a results page (docs/results/robust-flight.md)")
     ap.add_argument("--only", choices=("all", "6dof", "3dof"), default="all",
                     help="fly only the 6-DOF turbulence grid or only the 3-DOF ring of starts")
     ap.add_argument("--speeds", default="0,4,8", help="6-DOF wind speeds [m/s]")
@@ -356,8 +358,26 @@ def main() -> None:
     t0 = time.perf_counter()
     with ProcessPoolExecutor(a.jobs) as ex:
         rows = list(ex.map(_fly, cases))
-    print(_table(rows))
-    print(f"\n{len(rows)} flights on {a.jobs} workers in {time.perf_counter() - t0:.0f} s")
+    wall = time.perf_counter() - t0
+    table = _table(rows)
+    print(table)
+    print(f"\n{len(rows)} flights on {a.jobs} workers in {wall:.0f} s")
+    if a.markdown:
+        from results_page import header, write      # this script's folder is on sys.path
+
+        write(a.markdown, "\n".join([
+            header("Robust flight (off nominal)", "bench_robust.py", None, wall),
+            f"{len(rows)} flights. The 6-DOF classes fly the paper mission in steady wind "
+            "(speed, from each direction of `--directions`) and Dryden turbulence (seeds of "
+            "`--seeds`; a calm class as many seeds as a windy class has flights); the 3-DOF "
+            "classes start 50, 150 and 300 m outside the paper loop with each heading of "
+            "`--headings` (`ring_start`). Per class and mode: the completion, the median "
+            "and p95 of the path error rms, the worst waypoint miss, for the starts off the "
+            "path the worst miss after the capture (within 2 m of the path for 10 s) and "
+            "the median time to it, the median share of commands at the bank-rate limit, "
+            "the largest flight p99 of the step in wall clock and in the thread's CPU time, "
+            "and of the QP's iterations. Metrics: the Metrics reference page.",
+            "", table]))
     if a.out:
         with open(a.out, "w") as f:
             json.dump(rows, f, indent=1)

@@ -48,7 +48,7 @@ def test_paper_scenario_has_the_chapter_data():
         (18.0, 25.0, 0.43, 0.2, 0.04)
     c = sc.controller
     assert (c.Te, c.R) == (0.01, (1e6, 1e5))
-    # the position weighed along and across the path (README "Robust flight"); the
+    # the position weighed along and across the path (the docs, "Robust flight"); the
     # chapter's Q on the north and east errors is paper-literal's
     assert (c.Q, c.Q_frame) == ((10.0, 300.0, 0.1), "path")
     lit = load_scenario("paper-literal").controller
@@ -56,7 +56,7 @@ def test_paper_scenario_has_the_chapter_data():
     # the chapter's instantaneous model: no turn delay, no gust lag, no lead
     assert (lit.turn_gain, lit.response_delay_s, lit.gust_lag_s) == (1.0, 0.0, 0.0)
     assert (c.response_delay_s, c.gust_lag_s) == ("identify", "identify")
-    # the horizon is flatmpc's (9 s, README "Robust flight"), the chapter's N_p = 7 in paper-literal
+    # the horizon is flatmpc's (9 s, the docs, "Robust flight"), the chapter's N_p = 7 in paper-literal
     assert c.horizon == 20 and sum(c.stage_dts) == pytest.approx(9.0)
     np.testing.assert_array_equal(sc.simulation.path_start, [-30.0, -800.0, 150.0])
 

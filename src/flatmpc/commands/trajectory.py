@@ -39,7 +39,7 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
 
 
 def plan_summary(plan, origin=None) -> dict:  # noqa: ANN001 - a planner.Plan, a geo.Origin
-    """The JSON summary of a :class:`~flatmpc.planning.planner.Plan` (keys documented in the README):
+    """The JSON summary of a :class:`~flatmpc.planning.planner.Plan` (keys documented in the docs' Command-line outputs page):
     ``origin`` is ``{lat, lon, alt}`` (``None`` when unknown), ``waypoints`` the mission's
     waypoints in the local frame as ``[north, east, altitude]`` (the start not included)."""
     r, tr = plan.report, plan.trajectory

@@ -17,9 +17,8 @@ from flatmpc.control.mpc.discretize import WIND_DIM
 __all__ = ["MIN_GUST_TIME_CONSTANT", "WindEstimator", "kalman_gust_time_constant"]
 
 #: Shortest time constant of the current wind [s]: the observer's gust also takes in the
-#: vehicle's own departures from the model (sideslip, the roll response), and on the
-#: 6-DOF plant in moderate turbulence without position noise 0.03 s flew no better than
-#: 0.05 s (README, "Robust flight").
+#: vehicle's own departures from the model (sideslip, the roll response), which a
+#: shorter time constant follows no better.
 MIN_GUST_TIME_CONSTANT = 0.05
 
 

@@ -56,8 +56,7 @@ class ControllerSettings:
         choice); ``"auto"`` (default) is :data:`AUTO_FIRST_STEPS` stages of
         :data:`AUTO_FIRST_DT` then stages of :data:`AUTO_DT` — with the default 20 stages
         a 9 s look-ahead, long enough for the bank-rate limit (0.04 rad/s) to be seen,
-        with short first stages for a quick reaction to gusts. See README, "Robust
-        flight", for the measured choice.
+        with short first stages for a quick reaction to gusts.
     terminal : str
         ``"riccati"`` (terminal cost from the discrete Riccati equation of the local
         linearization) or ``"none"`` (the chapter's literal problem).
@@ -106,8 +105,8 @@ class ControllerSettings:
         "whenever the real trajectory steers too far away from the reference"); the
         re-timings are counted (``retimings`` in the metrics). ``inf``: never (pure
         time-based tracking, the chapter's (8.18)). Default 2 m: within it the clock runs
-        on the nominal time (the clean flights never re-time); in light turbulence on the
-        6-DOF plant 10 m flew 1.4–1.7× the path error of 2 m (README, "Robust flight").
+        on the nominal time (the clean flights never re-time), and a turbulent flight is
+        re-timed before its error grows.
     wind_filter_s : float
         Time constant of the wind estimator's mean-wind filter [s]
         (:class:`flatmpc.control.mpc.WindEstimator`): long against the correlation time of
@@ -129,8 +128,7 @@ class ControllerSettings:
         decaying over the horizon. 0: the model uses the mean wind only. Default 20 s,
         longer than Dryden's correlation time (``L/V`` ≈ 8 s at 150 m): the observer's gust
         also carries the vehicle's own departure from the model (its sideslip), which
-        persists; on the 6-DOF plant in moderate turbulence 20 s flew 2.32 m median where
-        6 s flew 2.98 m (README, "Robust flight").
+        persists.
     turn_gain : "identify", "estimate" or float
         The vehicle's turn-rate gain ``k`` in ``Ψ̇ = k g tan Φ / v_a``
         (:mod:`flatmpc.control.mpc.turn_gain`); the QP's bank is mapped to the command
@@ -161,10 +159,8 @@ class ControllerSettings:
         (:func:`~flatmpc.control.identify.identify_gust_lag`, a side-wind step: 0.3 s for
         the 6-DOF Aerosonde, 0 for the 3-DOF plant; a controller class built directly
         takes 0, with a warning);
-        a number ≥ 0 fixes it. It trades calm-air precision for turbulence: on the 6-DOF
-        plant ``path`` flies 0.16 m rms in calm air where 0 flies 0.064 m, and in moderate
-        turbulence 1.88 / 1.86 / 2.32 m median (calm air / 4 / 8 m/s) where 0 flies
-        2.29 / 2.25 / 3.20 m (README, "Robust flight").
+        a number ≥ 0 fixes it. It trades calm-air precision for precision in turbulence
+        (the measured trade is on the Robust flight results page).
     wind_tol : float
         The linearization tables and the wind-feasible timing are rebuilt along the
         wind-aware reference when the mean wind estimate moved more than this from theirs
@@ -190,13 +186,8 @@ class ControllerSettings:
     osqp_max_iter : int
         OSQP's iteration limit per QP, >= 1 (the exported C controller uses the same); it
         bounds the step's worst case. At the limit the last iterate is applied
-        (:class:`~flatmpc.control.base.SolverStatus` ``MAX_ITER``, counted). Default 150.
-        In moderate turbulence on the 6-DOF plant 3.8 % of the steps of the worst flight
-        reach 150, and they make the step's p99. Over the 6-DOF campaign 100 brings 85 %
-        of the ``path`` flights' step p99 within 1 ms against 69 % (the same machine
-        state), for up to 0.07 m more median path error (0.11 m for ``tracking`` and
-        ``speed-linear``; ``tracking`` then misses its median target in calm air with
-        moderate turbulence); README, "Robust flight", 2026-12-20.
+        (:class:`~flatmpc.control.base.SolverStatus` ``MAX_ITER``, counted). Default 150;
+        a lower limit shortens the step's tail for a less exact plan in turbulence.
     """
 
     Te: float = 0.01

@@ -1,4 +1,4 @@
-"""Metrics of a closed-loop run, each defined exactly (the README and ``--json`` use these).
+"""Metrics of a closed-loop run, each defined exactly (the docs' Metrics page and ``--json`` use these).
 
 Distances are horizontal (north, east) in metres, except the waypoint misses, which are
 3-D when the reference changes altitude; positions are the measurements ``y[:, :2]`` (and
@@ -40,7 +40,7 @@ the altitude ``y[:, 3]``) recorded once per controller step; inputs are the *com
     Fraction of the consecutive command pairs whose bank moves at the bank-rate limit,
     ``mean_k [|Φ_k+1 − Φ_k| ≥ 0.98 · Φ̇_max · Te]`` (0 for fewer than two steps or no
     finite limit): near 1, the vehicle's roll authority, not the controller, bounds
-    what it holds (README, "Robust flight").
+    what it holds.
 ``solve_ms_median``, ``solve_ms_p99``
     Median and 99th percentile of the per-step optimisation wall time [ms].
 ``solver_failures``

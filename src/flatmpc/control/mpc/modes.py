@@ -42,8 +42,7 @@ Default tracking problem
     lags its bank command (the 6-DOF one, identified by :func:`flatmpc.make_controller`) the QP plans from the
     state that delay ahead, plus the lag of the vehicle's drift behind a side gust
     (``response_delay_s + gust_lag_s``, :meth:`MPCController._lead`).
-    ``benchmarks/bench_mpc.py --study`` prints the effect of switching each choice off;
-    the README has the measured numbers.
+    ``benchmarks/bench_mpc.py --study`` prints the effect of switching each choice off.
 
 ``path`` — closest-point re-timing, (8.20)–(8.21)
     Every step (or, with ``controller.retime_threshold > 0``, only when the vehicle is

@@ -28,7 +28,7 @@
     airspeed command. An α that follows every drift flew calm air with moderate
     turbulence twice as badly as the probes, whose α holds still until the vertex is
     ``alpha_tol`` away; a dead band of the same 0.01 flies closer to them, but its jumps
-    of α cost OSQP iterations (README, "Robust flight").
+    of α cost QP iterations.
 :class:`SpeedInput` (``speed-linear``, (8.23)–(8.34))
     α becomes a QP input per stage, ``α_s``, through the variable-sampling model (its
     column is built by :class:`~flatmpc.control.mpc.horizon.Horizon`; see :mod:`flatmpc.control.mpc.modes`).

@@ -35,7 +35,7 @@ iteration limit (``max_iter``, which bounds the step's worst-case time) its
 last iterate is applied if finite (:attr:`SolverStatus.MAX_ITER`, counted in
 :attr:`LinearMPC.status_counts`): ADMM's iterate after hundreds of iterations is close to
 the optimum and, projected onto the bounds like every command, is a better command than
-the previous plan (README, "Robust flight", has the measured difference).
+the previous plan.
 When OSQP returns no usable solution (infeasible, non-finite, ...), no garbage reaches the
 plant: the input of the last successful plan for the current time
 (the plan shifted by the steps elapsed since, :attr:`SolverStatus.FALLBACK_SHIFT`) is

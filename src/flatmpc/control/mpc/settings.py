@@ -47,13 +47,13 @@ class PathSettings:
         the exact cost, 3–4 QPs a step. ``"gradient"``: one QP at the step's α and a
         Newton step on α for the next from the envelope-theorem gradient of its optimal
         cost (the curvature re-measured every ``alpha_curvature_s`` by one more QP) — a
-        real-time step (see :mod:`flatmpc.control.mpc.plans` and the README for the trade).
+        real-time step (see :mod:`flatmpc.control.mpc.plans` for the trade).
     alpha_curvature_s : float
         ``speed``, ``"gradient"``: period of the curvature probe [s], > 0.
     alpha_deadband : float
         ``speed``, ``"gradient"``: α moves only by a Newton step longer than this, >= 0.
-        0 (default) follows every step; 0.01, the probes' ``alpha_tol``, flew moderate
-        turbulence closer to the probes but raised the step's p99 to 1.4 ms (README).
+        0 (default) follows every step; the probes' ``alpha_tol`` (0.01) flies closer to
+        the probes in turbulence for a longer tail of the step.
     b2_form : {"taylor", "chapter"}
         ``speed-linear``: the α column, ``∂f_d/∂α`` (Taylor, default) or the chapter's
         printed (8.32).
