@@ -161,7 +161,17 @@ def run(args: argparse.Namespace) -> int:
     if skipped:
         note = ("\nNot run (mode not available in this version): "
                 + ", ".join(f"{c[0]} ({c[3]})" for c in skipped) + "\n")
+    import platform
+
+    from flatmpc import __version__
+
+    command = (f"flatmpc paper --out {args.out} --plants {args.plants}"
+               + (f" --aircraft {args.aircraft}" if "jsbsim" in plants else "")
+               + (" --no-literal" if args.no_literal else ""))
     md = ("# flatmpc paper scenario (chapter Section 8.5)\n\n"
+          f"Written by `{command}` (flatmpc {__version__}, "
+          f"{time.strftime('%Y-%m-%d')}, {platform.machine()}, {os.cpu_count()} cores, "
+          f"Python {platform.python_version()}, {workers} worker processes).\n\n"
           f"Reference: {traj.length:.0f} m, {traj.duration:.1f} s, cruise {p.cruise_speed:.2f} m/s, "
           f"max limit violation {p.report.max_violation:g} (verified on {p.report.grid_points} points).\n\n"
           + "\n".join(lines) + "\n" + note
