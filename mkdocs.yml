@@ -89,6 +89,8 @@ nav:
       - The method: explanation/method.md
       - The chapter's equations in the code: explanation/equations.md
       - Default controller vs the literal tuning: explanation/default-vs-literal.md
+      - "The QP solvers: DAQP or OSQP": explanation/qp-solvers.md
+      - Robustness: explanation/robustness.md
       - Architecture: explanation/architecture.md
       - Known limits: explanation/known-limits.md
   - Results:
@@ -96,7 +98,8 @@ nav:
       - Reference and the paper's cases: results/paper.md
       - All modes under wind: results/modes-wind.md
       - Robust flight: results/robust-flight.md
-      - Speed and the QP solver: results/speed.md
+      - The QP solvers: results/qp-solvers.md
+      - Speed: results/speed.md
       - Campaigns: results/campaigns.md
       - JSBSim aircraft: results/jsbsim.md
   - Changelog: changelog.md

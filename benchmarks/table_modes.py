@@ -1,6 +1,6 @@
-"""The README's table of the modes: every mode under four winds, measured from the CLI.
+"""The table of the modes under wind: every mode under four winds, measured from the CLI.
 
-Run: ``python benchmarks/table_modes.py [--jobs 2] [--out table.md]`` (``--out`` also
+Run: ``python benchmarks/table_modes.py [--jobs 2] [--out table.md] [--markdown PAGE]`` (``--out`` also
 writes every run's metrics to ``table.json``). Each case is one
 ``flatmpc simulate SCENARIO --mode MODE --wind WIND --json`` in a subprocess (``--jobs``
 at a time): the modes ``tracking``, ``path``, ``speed``, ``speed-linear`` and ``l1`` on the
@@ -97,6 +97,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--jobs", type=int, default=2, help="parallel CLI runs (default 2)")
     ap.add_argument("--out", type=Path, default=None, help="also write the table to this file")
+    ap.add_argument("--markdown", metavar="PAGE", default=None,
+                    help="also write the table as a results page (docs/results/modes-wind.md)")
     ap.add_argument("--margin", type=float, default=MARGIN_S,
                     help=f"time flown past the end of the reference [s] (default {MARGIN_S:g})")
     args = ap.parse_args()
@@ -123,6 +125,11 @@ def main() -> int:
             f"(wind estimate, clock, references, models and every QP solve) for the MPC "
             f"modes; the guidance law for `l1`.")
     print(text + note)
+    if args.markdown:
+        from results_page import header, write      # this script's folder is on sys.path
+
+        write(args.markdown, header("All modes under wind", "table_modes.py", None,
+                                    time.perf_counter() - t0) + "\n" + text + note)
     if args.out is not None:
         args.out.write_text(text + note + "\n")
         raw = [{"mode": lab, "wind": wl, **m} for lab, wl, m in rows]

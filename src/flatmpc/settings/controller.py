@@ -164,16 +164,14 @@ class ControllerSettings:
     wind_tol : float
         The linearization tables and the wind-feasible timing are rebuilt along the
         wind-aware reference when the mean wind estimate moved more than this from theirs
-        [m/s] (a rebuild costs ~2.5 ms; the reference itself always flies the current
+        [m/s] (a rebuild costs a few milliseconds; the reference itself always flies the current
         estimate).
     osqp_check_termination : int
         OSQP tests for termination every this many iterations, >= 1 (the exported C
-        controller uses the same). Every 10 (default): on the 6-DOF plant in turbulence,
-        where a step's QP takes tens of iterations, a test every iteration doubles the
-        step (C: 62 → 132 µs median, 0.37 → 0.78 ms p99; Python p99 0.55 → 0.9 ms), while
-        on the 3-DOF paper case, where it converges in 2–9 iterations, 1 is the fastest
-        (C: 14.4 µs against 37.0 µs median, 2026-12-15); ``benchmarks/bench_codegen.py``
-        measures both.
+        controller uses the same). Every 10 (default): in turbulence, where a step's QP
+        takes tens of iterations, a test every iteration costs more than it saves; where
+        the QP converges in a few iterations (calm air), 1 is the fastest;
+        ``benchmarks/bench_codegen.py --check-termination N`` measures both.
     qp_solver : {"daqp", "osqp"}
         The QP's solver, for every mode and the C export. ``"daqp"`` (default): DAQP's
         dual active-set method on the QP condensed to the inputs

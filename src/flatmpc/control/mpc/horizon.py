@@ -230,9 +230,9 @@ class Models:
     def _warm_terminal(self) -> None:
         """The Riccati terminal weights of every cell of the last stage's table, at once
         (:meth:`~flatmpc.control.mpc.linearization.LinearizationTable.terminal_costs`), at construction
-        and after each rebuild: 100 cells take about 1.8 ms together, one cell alone
-        0.34–0.44 ms, which every step that changed cells paid before (those steps set
-        the 6-DOF campaign's p99 step). The table keeps them until its next rebuild."""
+        and after each rebuild: all cells at once cost a few times one cell alone, so no
+        step that changes cells pays a Riccati solve. The table keeps them until its next
+        rebuild."""
         if self._riccati:
             self.terminal_weight(self._last_dt, 0)
 
