@@ -100,6 +100,6 @@ nav:
       - Robust flight: results/robust-flight.md
       - The QP solvers: results/qp-solvers.md
       - Speed: results/speed.md
-      - Campaigns: results/campaigns.md
+      - Campaigns: sweep/report.md
       - JSBSim aircraft: results/jsbsim.md
   - Changelog: changelog.md
