@@ -1,7 +1,7 @@
 """One controller step in C, in Python and in do-mpc, measured in one run.
 
 Run: ``python benchmarks/bench_codegen.py [--modes tracking,path,speed-linear]
-[--qp-solvers daqp,osqp] [--check-termination 10] [--no-dompc] [--json F]`` (do-mpc:
+[--qp-solvers daqp,osqp] [--check-termination 10] [--no-dompc] [--json F] [--markdown PAGE]`` (do-mpc:
 ``pip install do-mpc``, in the ``bench`` extra).
 
 The case is the README's: the paper reference on the 3-DOF plant under 5 m/s from the
@@ -171,7 +171,10 @@ def main(argv=None) -> int:
     ap.add_argument("--no-dompc", action="store_true")
     ap.add_argument("--dompc-seconds", type=float, default=10.0)
     ap.add_argument("--json", metavar="FILE")
+    ap.add_argument("--markdown", metavar="PAGE",
+                    help="also write the tables as a results page (docs/results/c-export.md)")
     a = ap.parse_args(argv)
+    t_start = time.perf_counter()
     sc0, traj = _case()
     out: dict[str, dict] = {}
     modes = [m for m in a.modes.split(",") if m]
@@ -232,7 +235,54 @@ def main(argv=None) -> int:
                   f"tracking rms {r['tracking_rms_m']:.3f} m over {a.dompc_seconds:g} s")
     if a.json:
         Path(a.json).write_text(json.dumps(out, indent=2) + "\n")
+    if a.markdown:
+        from results_page import header, write      # this script's folder is on sys.path
+
+        write(a.markdown, _page(out, argv, time.perf_counter() - t_start, header))
     return 0
+
+
+def _page(out: dict, argv, wall: float, header) -> str:
+    """The results page of one run: the step of every exported controller, in C, through
+    ctypes and in Python, its agreement with the Python controller, and do-mpc's step."""
+    dm = out.get("do-mpc")
+    lines = [header("The exported C controller", "bench_codegen.py", argv, wall,
+                    ("numpy", "daqp", "osqp", "do-mpc")),
+             "The paper case is the paper reference on the 3-DOF plant under 5 m/s from the "
+             "east, started on the reference; the C step is timed inside C "
+             "(`build/flatmpc_bench 3`, `CLOCK_MONOTONIC`), the Python step is the whole "
+             "step of the same controller in Python (`solve_ms_*`). The turbulent case is "
+             "the 6-DOF plant in 4 m/s from the north-east with moderate turbulence (seed 1), "
+             "the compiled controller called through ctypes (the call from Python included). "
+             "`metrics differ` is the largest difference of the path error rms and max, the "
+             "tracking error and the waypoint miss between the compiled and the Python "
+             "flights of the paper case.", "",
+             "| mode | QP solver | C median [µs] | C p99 [µs] | Python median [µs] "
+             "| Python p99 [µs] | C by ctypes median [µs] | metrics differ [m] "
+             "| 6-DOF turbulence by ctypes median / p99 [µs] |",
+             "|---|---|---|---|---|---|---|---|---|"]
+    for key, r in out.items():
+        if key == "do-mpc":
+            continue
+        mode, tag = key.split(", ", 1)
+        t6 = r["c_6dof_turbulence_via_ctypes"]
+        lines.append(f"| {mode} | {tag} | {r['c']['median_us']:.1f} | {r['c']['p99_us']:.1f} "
+                     f"| {1e3 * r['python']['median_ms']:.0f} | {1e3 * r['python']['p99_ms']:.0f} "
+                     f"| {1e3 * r['c_via_ctypes']['median_ms']:.1f} "
+                     f"| {r['metrics_max_abs_diff_m']:.1g} "
+                     f"| {t6['median_us']:.1f} / {t6['p99_us']:.0f} |")
+    if dm:
+        lines += ["", f"do-mpc {dm['version']} (the nonlinear model, IPOPT, {dm['steps']} "
+                  f"collocation stages of {dm['dt_pred']:.2f} s, the same reference and "
+                  f"weights; the first 10 s of the flight): median {dm['median_ms']:.2f} ms, "
+                  f"p99 {dm['p99_ms']:.2f} ms."]
+        for key, r in out.items():
+            if key.startswith("tracking, "):
+                lines.append(f"- tracking, {key.split(', ', 1)[1]}: do-mpc's median step is "
+                             f"{1e3 * dm['median_ms'] / r['c']['median_us']:.0f}× the C step's "
+                             f"and {dm['median_ms'] / r['python']['median_ms']:.0f}× the Python "
+                             f"step's.")
+    return "\n".join(lines)
 
 
 if __name__ == "__main__":

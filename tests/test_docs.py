@@ -39,13 +39,19 @@ def test_readme_starts_with_the_two_commands_and_stays_short():
     assert re.search(r"^python3? -m pytest\s*$", ci, re.M), ".ci/run must run the README's test command"
 
 
+def _written_by_a_script(page: Path) -> bool:
+    """A results page a command wrote (its header says which), or a page that only
+    includes one."""
+    head = page.read_text(encoding="utf-8")[:2000]
+    return "Written by `" in head or "written by flatmpc" in head or head.startswith("--8<--")
+
+
 def test_readme_and_pages_carry_no_dates():
-    dated = [f"{p.relative_to(ROOT)}:{i}" for p in [ROOT / "README.md", *sorted(
-        (ROOT / "docs").glob("*.md")), *sorted((ROOT / "docs" / "tutorials").glob("*.md")),
-        *sorted((ROOT / "docs" / "how-to").glob("*.md")),
-        *sorted((ROOT / "docs" / "reference").glob("*.md"))]
-        for i, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1)
-        if re.search(r"\b20\d\d-\d\d-\d\d\b", line)]
+    pages = [p for p in PAGES if not _written_by_a_script(p)]
+    assert len(pages) > 20
+    dated = [f"{p.relative_to(ROOT)}:{i}" for p in pages
+             for i, line in enumerate(p.read_text(encoding="utf-8").splitlines(), 1)
+             if re.search(r"\b20\d\d-\d\d-\d\d\b|\bsession\b", line)]
     assert not dated, f"dates belong in CHANGELOG.md and the results pages' headers: {dated}"
 
 
