@@ -100,6 +100,7 @@ nav:
       - Robust flight: results/robust-flight.md
       - The QP solvers: results/qp-solvers.md
       - Speed: results/speed.md
+      - The exported C controller: results/c-export.md
       - Campaigns: sweep/report.md
       - JSBSim aircraft: results/jsbsim.md
   - Changelog: changelog.md

@@ -230,8 +230,8 @@ def main(argv=None) -> int:
             print(f"do-mpc: not installed ({e}); pip install do-mpc", file=sys.stderr)
         else:
             out["do-mpc"] = r
-            print(f"do-mpc {r['version']} (IPOPT, {r['steps']} steps of {r['dt_pred']:.2f} s "
-                  f"collocation): median {r['median_ms']:.1f} ms, p99 {r['p99_ms']:.1f} ms; "
+            print(f"do-mpc {r['version']} (IPOPT, collocation stages of {r['dt_pred']:.2f} s, "
+                  f"{r['steps']} steps): median {r['median_ms']:.1f} ms, p99 {r['p99_ms']:.1f} ms; "
                   f"tracking rms {r['tracking_rms_m']:.3f} m over {a.dompc_seconds:g} s")
     if a.json:
         Path(a.json).write_text(json.dumps(out, indent=2) + "\n")
@@ -272,9 +272,9 @@ def _page(out: dict, argv, wall: float, header) -> str:
                      f"| {r['metrics_max_abs_diff_m']:.1g} "
                      f"| {t6['median_us']:.1f} / {t6['p99_us']:.0f} |")
     if dm:
-        lines += ["", f"do-mpc {dm['version']} (the nonlinear model, IPOPT, {dm['steps']} "
-                  f"collocation stages of {dm['dt_pred']:.2f} s, the same reference and "
-                  f"weights; the first 10 s of the flight): median {dm['median_ms']:.2f} ms, "
+        lines += ["", f"do-mpc {dm['version']} (the nonlinear model, IPOPT, collocation "
+                  f"stages of {dm['dt_pred']:.2f} s, the same reference and weights), "
+                  f"{dm['steps']} steps: median {dm['median_ms']:.2f} ms, "
                   f"p99 {dm['p99_ms']:.2f} ms."]
         for key, r in out.items():
             if key.startswith("tracking, "):
