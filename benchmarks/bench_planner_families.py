@@ -10,7 +10,7 @@ Families (all flyable by a fixed-wing at the chapter's limits; a failure is a fa
 * ``figure-eight``: radius 250–400 m, 8 waypoints per circle;
 * ``walk-128``: 128 waypoints, legs 400–700 m, turns up to ±90°.
 
-Run: ``python benchmarks/bench_planner_families.py [--count N]``. Prints per family the
+Run: ``python benchmarks/bench_planner_families.py [--count N] [--markdown PAGE]``. Prints per family the
 number planned, the infeasible ones with their messages, and the median/max planning time.
 """
 
@@ -47,7 +47,12 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--count", type=int, default=260, help="missions per random-walk family")
     ap.add_argument("--only", default="", help="comma-separated family names")
+    ap.add_argument("--markdown", metavar="PAGE", default=None,
+                    help="also write the table as a results page (docs/results/planner-families.md)")
     args = ap.parse_args()
+    t0 = time.perf_counter()
+    rows: list[str] = []
+    refusals: list[str] = []
     sc = load_scenario("paper")
     only = set(filter(None, args.only.split(",")))
     print("family         planned  median_s  max_s")
@@ -65,8 +70,23 @@ def main() -> None:
             times.append(time.perf_counter() - t)
         print(f"{name:13s} {ok:4d}/{len(missions):<4d} {statistics.median(times):8.3f} "
               f"{max(times):6.3f}", flush=True)
+        rows.append(f"| {name} | {ok} / {len(missions)} | {statistics.median(times):.3f} "
+                    f"| {max(times):.3f} |")
         for f in fails:
             print(f)
+            refusals.append(f"- {f.strip()}")
+    if args.markdown:
+        from results_page import header, write      # this script's folder is on sys.path
+
+        write(args.markdown, "\n".join([
+            header("Planner families", "bench_planner_families.py", None,
+                   time.perf_counter() - t0, ("numpy", "scipy", "osqp")),
+            "Flyable mission families at the chapter's limits (the `paper` scenario's); a "
+            "refusal is a false \"infeasible\". Families: " + "; ".join(
+                line.strip("* ").rstrip(";.") for line in __doc__.split("\n\n")[1].splitlines()
+                if line.startswith("* ")) + ".", "",
+            "| family | planned | median [s] | max [s] |", "|---|---|---|---|", *rows, "",
+            "Refusals: " + ("none." if not refusals else ""), *refusals]))
 
 
 if __name__ == "__main__":
