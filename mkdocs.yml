@@ -103,4 +103,5 @@ nav:
       - The exported C controller: results/c-export.md
       - Campaigns: sweep/report.md
       - JSBSim aircraft: results/jsbsim.md
+      - Planner families: results/planner-families.md
   - Changelog: changelog.md

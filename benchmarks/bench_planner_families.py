@@ -83,8 +83,8 @@ def main() -> None:
                    time.perf_counter() - t0, ("numpy", "scipy", "osqp")),
             "Flyable mission families at the chapter's limits (the `paper` scenario's); a "
             "refusal is a false \"infeasible\". Families: " + "; ".join(
-                line.strip("* ").rstrip(";.") for line in __doc__.split("\n\n")[1].splitlines()
-                if line.startswith("* ")) + ".", "",
+                line.strip("* ").rstrip(";.").replace("``", "`")
+                for line in __doc__.splitlines() if line.startswith("* ")) + ".", "",
             "| family | planned | median [s] | max [s] |", "|---|---|---|---|", *rows, "",
             "Refusals: " + ("none." if not refusals else ""), *refusals]))
 
