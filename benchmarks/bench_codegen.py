@@ -236,15 +236,16 @@ def main(argv=None) -> int:
     if a.json:
         Path(a.json).write_text(json.dumps(out, indent=2) + "\n")
     if a.markdown:
-        from results_page import header, write      # this script's folder is on sys.path
+        from results_page import write              # this script's folder is on sys.path
 
-        write(a.markdown, _page(out, argv, time.perf_counter() - t_start, header))
+        write(a.markdown, _page(out, argv, time.perf_counter() - t_start))
     return 0
 
 
-def _page(out: dict, argv, wall: float, header) -> str:
+def _page(out: dict, argv, wall: float) -> str:
     """The results page of one run: the step of every exported controller, in C, through
     ctypes and in Python, its agreement with the Python controller, and do-mpc's step."""
+    from results_page import header
     dm = out.get("do-mpc")
     lines = [header("The exported C controller", "bench_codegen.py", argv, wall,
                     ("numpy", "daqp", "osqp", "do-mpc")),

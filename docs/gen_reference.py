@@ -47,9 +47,9 @@ def _option_rows(p: argparse.ArgumentParser, where: str) -> list[str]:
         if isinstance(a, (argparse._HelpAction, argparse._SubParsersAction)):
             continue
         names = ", ".join(f"`{s}`" for s in a.option_strings) or f"`{a.metavar or a.dest}`"
-        if a.help is None or a.help == argparse.SUPPRESS:
-            if a.help == argparse.SUPPRESS:
-                continue
+        if a.help == argparse.SUPPRESS:
+            continue
+        if a.help is None:
             raise UndocumentedError(f"{where} {names}: no help text")
         default = ("" if a.default in (None, argparse.SUPPRESS, False) or a.option_strings == []
                    else f"`{a.default}`")

@@ -167,7 +167,7 @@ def test_compiled_controller_equals_python_on_6dof_in_turbulence(case, tmp_path)
     for the first 51 s and to 1e-4 for 58 s (the ~220 steps that stop at the iteration
     limit apply an iterate that rounding moves), and the path error rms of the whole
     flight to 0.3 %. With the default test every 10 iterations rounding moves where
-    the test stops in a few steps (the docs, "Speed and the QP solver")."""
+    the test stops in a few steps (the docs, "The exported C controller")."""
     sc, tr = case
     sc = sc.with_(simulation=dataclasses.replace(sc.simulation, plant="6dof", wind=parse_wind("8@45"),
                                                  gusts="moderate", seed=3),

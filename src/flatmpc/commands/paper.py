@@ -79,7 +79,8 @@ def _fly(case: tuple, plant: str, traj_data: dict, aircraft: str = "J3Cub") -> d
 
 
 def run(args: argparse.Namespace) -> int:
-    from flatmpc.formats.results import atomic_write_text, save_result, save_trajectory, write_flight_csv, write_json
+    from flatmpc.formats.results import (atomic_write_text, provenance, save_result,
+                                         save_trajectory, write_flight_csv, write_json)
     from flatmpc.control.modes import MODES
     from flatmpc.planning.planner import plan
     from flatmpc.plots.flight import plot_errors_inputs, plot_flight_3d, plot_flights_3d
@@ -161,17 +162,11 @@ def run(args: argparse.Namespace) -> int:
     if skipped:
         note = ("\nNot run (mode not available in this version): "
                 + ", ".join(f"{c[0]} ({c[3]})" for c in skipped) + "\n")
-    import platform
-
-    from flatmpc import __version__
-
     command = (f"flatmpc paper --out {args.out} --plants {args.plants}"
                + (f" --aircraft {args.aircraft}" if "jsbsim" in plants else "")
                + (" --no-literal" if args.no_literal else ""))
     md = ("# flatmpc paper scenario (chapter Section 8.5)\n\n"
-          f"Written by `{command}` (flatmpc {__version__}, "
-          f"{time.strftime('%Y-%m-%d')}, {platform.machine()}, {os.cpu_count()} cores, "
-          f"Python {platform.python_version()}, {workers} worker processes).\n\n"
+          f"Written by `{command}` ({provenance()}, {workers} worker processes).\n\n"
           f"Reference: {traj.length:.0f} m, {traj.duration:.1f} s, cruise {p.cruise_speed:.2f} m/s, "
           f"max limit violation {p.report.max_violation:g} (verified on {p.report.grid_points} points).\n\n"
           + "\n".join(lines) + "\n" + note

@@ -34,6 +34,7 @@ __all__ = [
     "atomic_write_text",
     "load_result",
     "load_trajectory",
+    "provenance",
     "save_result",
     "save_trajectory",
     "write_flight_csv",
@@ -198,6 +199,18 @@ def _json_default(o: Any) -> Any:
     if isinstance(o, (np.floating, np.integer, np.bool_)):
         return o.item()
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def provenance() -> str:
+    """What writes a report, for its header: ``"flatmpc VERSION, DATE, MACHINE, N cores,
+    Python VERSION"``."""
+    import platform
+    import time
+
+    from flatmpc import __version__
+
+    return (f"flatmpc {__version__}, {time.strftime('%Y-%m-%d')}, {platform.machine()}, "
+            f"{os.cpu_count()} cores, Python {platform.python_version()}")
 
 
 def atomic_write_text(path: str | os.PathLike[str], text: str) -> None:

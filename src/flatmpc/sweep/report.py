@@ -137,17 +137,6 @@ def _timing_line(rows: Sequence[dict[str, Any]]) -> str:
     return line
 
 
-def _provenance_line() -> str:
-    """What wrote the report: flatmpc's version, the date and the machine."""
-    import platform
-    import time
-
-    from flatmpc import __version__
-
-    return (f"- written by flatmpc {__version__} on {time.strftime('%Y-%m-%d')}, "
-            f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}")
-
-
 def write_report(out_dir: str | os.PathLike[str], spec: SweepSpec, trajectory: Trajectory,
                  rows: Sequence[dict[str, Any]] | None = None, *, resimulate: bool = True,
                  command: str | None = None) -> Path:
@@ -173,7 +162,7 @@ def write_report(out_dir: str | os.PathLike[str], spec: SweepSpec, trajectory: T
     Path
         The report file.
     """
-    from flatmpc.formats.results import atomic_write_text
+    from flatmpc.formats.results import atomic_write_text, provenance
     from flatmpc.plots import sweep as P
     from flatmpc.sweep import read_runs
 
@@ -203,7 +192,7 @@ def write_report(out_dir: str | os.PathLike[str], spec: SweepSpec, trajectory: T
         (f"- runs: {len(rows)} of {len(runs)} in the table, {n_fail} failed (raised)"
          + ("" if len(rows) == len(runs) else " — **the sweep is incomplete**")),
         _timing_line(rows),
-        _provenance_line(),
+        f"- written by {provenance()}",
         "",
         ("Metrics as defined in `flatmpc.sim.metrics`; statistics over the runs that did not raise. "
          "Quartiles are written as median [25 %, 75 %]."),
